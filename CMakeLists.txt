@@ -1,0 +1,60 @@
+# capwatch: an edge daemon that watches a mushroom bed grow.
+# CMake 3.22 is what Ubuntu 22.04 / JetPack 6 ship; do not require more.
+cmake_minimum_required(VERSION 3.22)
+project(capwatch VERSION 0.1.0 LANGUAGES CXX)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(CAPWATCH_WERROR "Treat compiler warnings as errors" OFF)
+option(CAPWATCH_BUILD_TESTS "Build the unit and integration tests" ON)
+
+# Every target gets the same warning set; third-party headers come in as
+# SYSTEM includes through their imported targets, so they do not trip it.
+add_library(capwatch_warnings INTERFACE)
+target_compile_options(capwatch_warnings INTERFACE -Wall -Wextra -Wshadow -Wnon-virtual-dtor
+                                                   -Wold-style-cast -Wcast-align -Wpedantic)
+if(CAPWATCH_WERROR)
+  target_compile_options(capwatch_warnings INTERFACE -Werror)
+endif()
+
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(spdlog REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(Threads REQUIRED)
+
+# yaml-cpp 0.7 exports the target `yaml-cpp` without a namespace and without
+# include directories on some distributions; normalise it once here.
+if(NOT TARGET capwatch::yaml)
+  add_library(capwatch_yaml INTERFACE)
+  target_link_libraries(capwatch_yaml INTERFACE yaml-cpp)
+  if(YAML_CPP_INCLUDE_DIR)
+    target_include_directories(capwatch_yaml SYSTEM INTERFACE ${YAML_CPP_INCLUDE_DIR})
+  endif()
+  add_library(capwatch::yaml ALIAS capwatch_yaml)
+endif()
+
+add_library(capwatch_opencv INTERFACE)
+target_include_directories(capwatch_opencv SYSTEM INTERFACE ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(capwatch_opencv INTERFACE opencv_core opencv_imgproc opencv_imgcodecs)
+add_library(capwatch::opencv ALIAS capwatch_opencv)
+
+# Dependencies point one way: daemon -> drivers, pipeline, storage. The three
+# libraries link nothing of each other, so a wrong include fails to build.
+add_subdirectory(pipeline)
+add_subdirectory(storage)
+add_subdirectory(drivers)
+add_subdirectory(daemon)
+
+if(CAPWATCH_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

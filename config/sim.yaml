@@ -1,0 +1,54 @@
+# capwatch on the built-in simulator: no hardware, everything local.
+# This file is compiled into the binaries as the default configuration.
+# Units are in the names; every key is optional unless marked required.
+
+camera:
+  backend: sim             # sim | zed | replay
+  width: 1280              # px, rectified left image
+  height: 720
+  fx: 693.0                # px
+  fy: 693.0
+  cx: 639.5
+  cy: 359.5
+  depth_unit_mm: 0.1       # depth PNG value * unit = Z in mm
+  height_mm: 749.0         # optical centre above the casing
+  baseline_mm: 63.0        # ZED Mini stereo baseline
+
+rail:
+  backend: sim             # sim | grbl
+  first_stop_mm: 0.0
+  stops: 17
+  spacing_mm: 60.0
+  travel_mm: 1000.0
+  feed_mm_per_min: 3000.0
+  settle_s: 0.5
+
+light:
+  backend: none            # none | gpio
+
+bed:                       # region of interest, bed mm (rims included)
+  x_min_mm: -290.0
+  x_max_mm: 290.0
+  y_min_mm: -150.0
+  y_max_mm: 1050.0
+
+stitch:
+  method: orthographic     # orthographic | row-append (the paper's)
+  strip_px: 100            # template strip height, frame px
+  search_x_mm: 6.0         # match search half-width across the rail
+  search_y_mm: 8.0         # ... and along it
+  min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
+  mm_per_px: 1.0           # mosaic resolution
+  rail_sigma_mm: 0.3       # expected error of a reported rail position
+  match_sigma_mm: 0.1      # expected error of one strip match
+
+simulator:
+  scenario: default        # default | dense
+  seed: 1
+  start_h: 26.0            # bed time of the first scan, h after the flush began
+
+schedule:
+  interval_min: 10.0
+
+storage:
+  state_dir: capwatch-state   # relative paths are taken from the working directory

@@ -1,0 +1,33 @@
+# Wiring: config parsing, conversions between the libraries' value types,
+# and the command-line front end. The only place that knows every part.
+add_library(capwatch_app STATIC
+  src/config.cpp
+  src/convert.cpp
+  src/commands.cpp
+  src/sim_scan.cpp
+  src/stitch_check.cpp
+  src/time_text.cpp
+)
+target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_compile_definitions(capwatch_app PRIVATE
+  CAPWATCH_VERSION="${PROJECT_VERSION}"
+  CAPWATCH_SOURCE_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
+target_link_libraries(capwatch_app
+  PUBLIC capwatch::pipeline capwatch::storage capwatch::drivers spdlog::spdlog
+         nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE capwatch_warnings)
+
+# config/sim.yaml is the embedded default, so `capwatch` runs from any
+# directory without a config file.
+file(READ ${PROJECT_SOURCE_DIR}/config/sim.yaml CAPWATCH_SIM_YAML)
+configure_file(src/embedded_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp @ONLY)
+target_sources(capwatch_app PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp)
+
+add_executable(capwatch src/main.cpp)
+target_link_libraries(capwatch PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)
+target_compile_definitions(capwatch PRIVATE CAPWATCH_VERSION_TEXT="${PROJECT_VERSION}")
+set_target_properties(capwatch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+add_executable(capwatch-bench src/bench_main.cpp)
+target_link_libraries(capwatch-bench PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)
+set_target_properties(capwatch-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

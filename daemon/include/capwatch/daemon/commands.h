@@ -1,0 +1,34 @@
+#pragma once
+// The `capwatch` subcommands. Each returns the process exit code; errors in
+// input files throw storage::FormatError / IoError, caught in main().
+
+#include "capwatch/daemon/config.h"
+
+#include <filesystem>
+#include <optional>
+#include <string>
+
+namespace capwatch::app {
+
+struct SimulateOptions {
+    std::filesystem::path out;
+    int scans = 3;
+    std::optional<long long> seed;
+    std::optional<std::string> scenario;
+    std::optional<double> start_h;
+    std::optional<double> interval_min;
+    std::string start_time = "2025-03-18T08:00:00Z"; // wall time of bed time start_h
+    int threads = 0;
+};
+
+int run_simulate(const Config& config, const SimulateOptions& options);
+
+struct StitchOptions {
+    std::filesystem::path scan_dir;
+    std::filesystem::path out;
+    std::optional<std::string> method;
+};
+
+int run_stitch(const Config& config, const StitchOptions& options);
+
+} // namespace capwatch::app

@@ -1,0 +1,95 @@
+#pragma once
+// capwatch configuration: plain structs with physical units in the names,
+// parsed from YAML once and validated (unknown keys, types, ranges, required
+// fields), so components never read files themselves.
+
+#include <filesystem>
+#include <optional>
+#include <string>
+
+namespace capwatch::app {
+
+struct CameraConfig {
+    std::string backend = "sim";        // sim | zed | replay
+    std::string device;                 // zed: V4L2 device
+    std::string calibration_file;       // zed: SN<serial>.conf
+    std::string replay_set;             // replay: capture set folder
+    int width = 1280, height = 720;     // px
+    double fx = 693.0, fy = 693.0;      // px
+    double cx = 639.5, cy = 359.5;      // px
+    double depth_unit_mm = 0.1;
+    double height_mm = 749.0;           // optical centre above the casing
+    double baseline_mm = 63.0;
+};
+
+struct RailConfig {
+    std::string backend = "sim";        // sim | grbl
+    std::string port;                   // grbl: tty path or "auto"
+    int baud = 115200;
+    double first_stop_mm = 0.0;
+    int stops = 17;
+    double spacing_mm = 60.0;
+    double travel_mm = 1000.0;
+    double feed_mm_per_min = 3000.0;
+    double settle_s = 0.5;
+    bool home_each_scan = false;
+    double stop_mm(int i) const { return first_stop_mm + i * spacing_mm; }
+};
+
+struct LightConfig {
+    std::string backend = "none";       // none | gpio
+    std::string chip;                   // gpio: chip name or path
+    std::string line;                   // gpio: offset or line name
+    bool active_low = false;
+    double warmup_s = 1.0;
+};
+
+struct BedConfig {
+    double x_min_mm = -290.0, x_max_mm = 290.0, y_min_mm = -150.0, y_max_mm = 1050.0;
+};
+
+struct StitchSettings {
+    std::string method = "orthographic"; // orthographic | row-append
+    int strip_px = 100;
+    double search_x_mm = 6.0, search_y_mm = 8.0;
+    double min_score = 0.5;
+    double mm_per_px = 1.0;
+    double rail_sigma_mm = 0.3, match_sigma_mm = 0.1;
+};
+
+struct SimulatorConfig {
+    std::string scenario = "default";
+    long long seed = 1;
+    double start_h = 26.0;
+};
+
+struct ScheduleConfig {
+    double interval_min = 10.0;
+};
+
+struct StorageConfig {
+    std::filesystem::path state_dir = "capwatch-state";
+};
+
+struct Config {
+    std::string source;                 // file it came from, or "<embedded sim.yaml>"
+    CameraConfig camera;
+    RailConfig rail;
+    LightConfig light;
+    BedConfig bed;
+    StitchSettings stitch;
+    SimulatorConfig simulator;
+    ScheduleConfig schedule;
+    StorageConfig storage;
+};
+
+// Throws storage::FormatError naming file, line, key path and expectation.
+Config load_config(const std::filesystem::path& file);
+Config parse_config(const std::string& yaml_text, const std::string& source_name);
+// The embedded config/sim.yaml.
+Config default_config();
+const std::string& embedded_sim_yaml();
+// --config FILE if given, else the embedded default.
+Config config_from_option(const std::optional<std::filesystem::path>& file);
+
+} // namespace capwatch::app

@@ -1,0 +1,140 @@
+// capwatch-bench: speed and accuracy figures, medians over repeated runs.
+// One warm-up, then timed runs; OpenCV is held to one thread so the figures
+// are "one core", as the targets are stated.
+#include "capwatch/daemon/commands.h"
+#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/stitch_check.h"
+
+#include <CLI/CLI.hpp>
+#include <opencv2/core.hpp>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <numeric>
+#include <thread>
+
+#include <unistd.h>
+
+using namespace capwatch;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double median(std::vector<double> v) {
+    if (v.empty())
+        return 0.0;
+    std::sort(v.begin(), v.end());
+    const size_t n = v.size();
+    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+double percentile(std::vector<double> v, double p) {
+    if (v.empty())
+        return 0.0;
+    std::sort(v.begin(), v.end());
+    return v[std::min(v.size() - 1, static_cast<size_t>(p * (v.size() - 1) + 0.5))];
+}
+
+std::vector<pipeline::Frame> frames_of(const app::SimulatedScan& scan) {
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    return frames;
+}
+
+template <class F>
+double time_ms(F&& f) {
+    const auto t0 = Clock::now();
+    f();
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+void report_accuracy(const char* title, const app::StitchAccuracy& a) {
+    std::printf("  %-14s pairs within 1 px: %5.1f %% (n=%zu, p99 %.2f px, max %.2f px)\n", title,
+                100.0 * a.share_pairs_within(1.0), a.pair_error_px.size(), percentile(a.pair_error_px, 0.99),
+                a.pair_error_px.empty() ? 0.0 : *std::max_element(a.pair_error_px.begin(), a.pair_error_px.end()));
+    std::printf("  %-14s cap tops within 2 mm of GT centre: %5.1f %% (n=%zu, median %.2f mm, p95 %.2f mm)\n", "",
+                100.0 * a.share_caps_within(2.0), a.cap_centre_error_mm.size(), median(a.cap_centre_error_mm),
+                percentile(a.cap_centre_error_mm, 0.95));
+    std::printf("  %-14s height within 3 mm: caps %5.1f %% (n=%ld, %.1f %% unknown), casing %5.1f %% (n=%ld, %.1f %% "
+                "unknown)\n",
+                "", 100.0 * a.cap_height_share(), a.cap_pixels, 100.0 * a.cap_pixels_unknown / std::max(1L, a.cap_pixels),
+                100.0 * a.casing_height_share(), a.casing_pixels,
+                100.0 * a.casing_pixels_unknown / std::max(1L, a.casing_pixels));
+    std::printf("  %-14s casing 2 mm or more outside cap rims: %5.1f %% within 3 mm (n=%ld)\n", "",
+                100.0 * a.casing_clear_height_share(), a.casing_clear_pixels);
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    CLI::App cli{"capwatch benchmarks"};
+    int runs = 9;
+    int scans = 4;
+    bool full_simulation = false;
+    std::vector<std::string> scenarios{"default", "dense"};
+    cli.add_option("--runs", runs, "timed runs per figure (after one warm-up)")->check(CLI::Range(1, 1000));
+    cli.add_option("--scans", scans, "simulated scans per scenario for the accuracy figures")->check(CLI::Range(1, 100));
+    cli.add_option("--scenario", scenarios, "scenarios to measure");
+    cli.add_flag("--simulate-128", full_simulation, "also time `capwatch simulate --scans 128` (minutes)");
+    CLI11_PARSE(cli, argc, argv);
+    spdlog::set_level(spdlog::level::warn);
+
+    app::Config config = app::default_config();
+    const pipeline::PinholeCamera camera = app::to_pipeline(app::capture_info(config, "").camera);
+    const pipeline::BedRegion region = app::to_pipeline(app::capture_info(config, "").bed);
+
+    std::printf("capwatch-bench: medians of %d runs after one warm-up; OpenCV on one thread\n\n", runs);
+    for (const std::string& name : scenarios) {
+        config.simulator.scenario = name;
+        config.simulator.seed = 1001; // not a seed the code was tuned on
+        const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+        app::StitchAccuracy ortho_acc, paper_acc;
+        std::vector<double> ortho_ms, paper_ms, render_ms;
+        for (int k = 0; k < scans; ++k) {
+            cv::setNumThreads(0);
+            app::SimulatedScan scan;
+            render_ms.push_back(time_ms([&] { scan = sim.scan(k + 1, 30.0 + 4.0 * k, 0); }));
+            cv::setNumThreads(1);
+            const auto frames = frames_of(scan);
+            for (const auto method : {pipeline::StitchMethod::Orthographic, pipeline::StitchMethod::RowAppend}) {
+                pipeline::StitchConfig sc = app::to_pipeline(config.stitch);
+                sc.method = method;
+                pipeline::Mosaic mosaic = pipeline::stitch(frames, camera, region, sc); // warm-up
+                auto& times = method == pipeline::StitchMethod::Orthographic ? ortho_ms : paper_ms;
+                const int n = k == 0 ? runs : 1;
+                for (int r = 0; r < n; ++r)
+                    times.push_back(time_ms([&] { mosaic = pipeline::stitch(frames, camera, region, sc); }));
+                const auto acc = app::check_stitch(sim.model(), scan, mosaic, camera);
+                (method == pipeline::StitchMethod::Orthographic ? ortho_acc : paper_acc).add(acc);
+            }
+        }
+        std::printf("scenario %s, seed %lld, %d scans (bed time 30 h + 4 h steps):\n", name.c_str(),
+                    config.simulator.seed, scans);
+        std::printf("  stitch 17 frames 1280x720 RGB-D, one core: orthographic %.1f ms, row-append (paper) %.1f ms "
+                    "(median)\n",
+                    median(ortho_ms), median(paper_ms));
+        std::printf("  simulator: render one 17-frame scan %.0f ms on %u threads (median)\n", median(render_ms),
+                    std::max(1u, std::thread::hardware_concurrency()));
+        report_accuracy("orthographic", ortho_acc);
+        report_accuracy("row-append", paper_acc);
+        std::printf("\n");
+    }
+
+    if (full_simulation) {
+        const auto dir = std::filesystem::temp_directory_path() / ("capwatch-bench-sim-" + std::to_string(::getpid()));
+        app::SimulateOptions opt;
+        opt.out = dir;
+        opt.scans = 128;
+        cv::setNumThreads(0);
+        const double ms = time_ms([&] { app::run_simulate(app::default_config(), opt); });
+        std::filesystem::remove_all(dir);
+        std::printf("\nsimulate 128 scans (the paper's count) to PNG files: %.1f s (target: under 600 s)\n", ms / 1000.0);
+    }
+    return 0;
+}

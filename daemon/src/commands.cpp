@@ -1,0 +1,165 @@
+#include "capwatch/daemon/commands.h"
+
+#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/time_text.h"
+#include "capwatch/pipeline/stitch.h"
+#include "capwatch/storage/atomic_dir.h"
+#include "capwatch/storage/capture_set.h"
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+namespace capwatch::app {
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double ms_since(Clock::time_point t0) {
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// Seconds the simulated rig spends per stop (move + settle + grab), so the
+// frame timestamps of a capture set look like a real scan's.
+constexpr double kSimSecondsPerStop = 2.1;
+
+} // namespace
+
+int run_simulate(const Config& base, const SimulateOptions& opt) {
+    Config config = base;
+    if (opt.seed)
+        config.simulator.seed = *opt.seed;
+    if (opt.scenario)
+        config.simulator.scenario = *opt.scenario;
+    if (opt.start_h)
+        config.simulator.start_h = *opt.start_h;
+    if (opt.interval_min)
+        config.schedule.interval_min = *opt.interval_min;
+    if (opt.scans < 1)
+        throw std::invalid_argument("--scans must be at least 1");
+    const auto start_wall = parse_utc(opt.start_time);
+    if (!start_wall)
+        throw std::invalid_argument("--start-time: expected an ISO 8601 UTC time like 2025-03-18T08:00:00Z, got '" +
+                                    opt.start_time + "'");
+
+    const sim::BedScenario scenario = scenario_of(config.simulator);
+    const auto t_setup = Clock::now();
+    const ScanSimulator simulator(config, scenario);
+    const std::string description = "capwatch simulator, scenario " + config.simulator.scenario + ", seed " +
+                                    std::to_string(config.simulator.seed) + ", " +
+                                    std::to_string(simulator.model().total_caps()) + " caps in the flush";
+    const auto writer = storage::CaptureSetWriter::create(opt.out, capture_info(config, description));
+    spdlog::info("simulating {} scan(s) every {} min into {} ({}; bed set up in {:.0f} ms)", opt.scans,
+                 config.schedule.interval_min, opt.out.string(), description, ms_since(t_setup));
+
+    const auto t0 = Clock::now();
+    const double interval_h = config.schedule.interval_min / 60.0;
+    double previous_h = std::numeric_limits<double>::quiet_NaN();
+    for (int k = 0; k < opt.scans; ++k) {
+        const auto ts = Clock::now();
+        const double time_h = config.simulator.start_h + k * interval_h;
+        const SimulatedScan scan = simulator.scan(k + 1, time_h, opt.threads);
+
+        storage::ScanInfo info;
+        info.scan_id = storage::scan_id_of(k + 1);
+        const double started = *start_wall + k * config.schedule.interval_min * 60.0;
+        info.started_at = utc_text(started);
+        std::vector<storage::FrameImages> images(scan.frames.size());
+        for (size_t i = 0; i < scan.frames.size(); ++i) {
+            char name[32];
+            storage::FrameInfo fi;
+            fi.index = static_cast<int>(i);
+            fi.rail_mm = scan.frames[i].rail_mm;
+            fi.captured_at = utc_text(started + 1.25 + kSimSecondsPerStop * static_cast<double>(i));
+            std::snprintf(name, sizeof name, "%02zu.rgb.png", i);
+            fi.rgb = name;
+            std::snprintf(name, sizeof name, "%02zu.depth.png", i);
+            fi.depth = name;
+            info.frames.push_back(fi);
+            images[i] = {scan.frames[i].image.rgb, scan.frames[i].image.depth};
+        }
+        writer.write_scan(info, images, simulator.ground_truth(scan, previous_h));
+        previous_h = time_h;
+        std::printf("scan %s  bed time %6.2f h  %3zu caps  %zu frames  %.2f s\n", info.scan_id.c_str(), time_h,
+                    scan.state.caps.size(), scan.frames.size(), ms_since(ts) / 1000.0);
+        std::fflush(stdout);
+    }
+    std::printf("wrote %d scan(s) to %s in %.1f s\n", opt.scans, opt.out.string().c_str(), ms_since(t0) / 1000.0);
+    return 0;
+}
+
+int run_stitch(const Config& base, const StitchOptions& opt) {
+    Config config = base;
+    if (opt.method)
+        config.stitch.method = *opt.method;
+    std::string scan_id;
+    const storage::CaptureSet set = storage::CaptureSet::open_scan_dir(opt.scan_dir, scan_id);
+    const storage::ScanInfo scan = set.read_scan(scan_id);
+
+    const auto t_load = Clock::now();
+    std::vector<storage::FrameImages> images(scan.frames.size());
+    parallel_for(static_cast<int>(images.size()), 0,
+                 [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(scan, static_cast<size_t>(i)); });
+    const double load_ms = ms_since(t_load);
+
+    const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);
+    const std::vector<pipeline::Frame> frames = to_pipeline_frames(scan, std::move(images));
+    const auto t_stitch = Clock::now();
+    const pipeline::Mosaic mosaic =
+        pipeline::stitch(frames, camera, to_pipeline(set.info().bed), to_pipeline(config.stitch));
+    const double stitch_ms = ms_since(t_stitch);
+    for (const auto& w : mosaic.warnings)
+        spdlog::warn("scan {}: {}", scan_id, w);
+
+    nlohmann::ordered_json j;
+    j["format"] = "capwatch-stitch/1";
+    j["scan_id"] = scan_id;
+    j["method"] = config.stitch.method;
+    j["raster"] = {{"x0_mm", mosaic.raster.x0_mm},
+                   {"y0_mm", mosaic.raster.y0_mm},
+                   {"mm_per_px_x", mosaic.raster.mm_per_px_x},
+                   {"mm_per_px_y", mosaic.raster.mm_per_px_y},
+                   {"width", mosaic.raster.width},
+                   {"height", mosaic.raster.height}};
+    auto& pairs = j["pairs"] = nlohmann::ordered_json::array();
+    for (size_t i = 0; i < mosaic.pairs.size(); ++i) {
+        const auto& p = mosaic.pairs[i];
+        nlohmann::ordered_json pj = {{"frames", {i, i + 1}},
+                                     {"offset_px", {p.offset_px.x, p.offset_px.y}},
+                                     {"predicted_px", {p.predicted_px.x, p.predicted_px.y}},
+                                     {"score", p.score},
+                                     {"fell_back", p.fell_back}};
+        if (p.fell_back)
+            pj["reason"] = p.reason;
+        pairs.push_back(pj);
+    }
+    auto& cams = j["camera_mm"] = nlohmann::ordered_json::array();
+    for (const auto& c : mosaic.camera_mm)
+        cams.push_back({c.x, c.y});
+    j["warnings"] = mosaic.warnings;
+    j["timing_ms"] = {{"load", load_ms}, {"stitch", stitch_ms}};
+
+    storage::StagedOutput out(opt.out);
+    out.write_image("mosaic.png", mosaic.rgb);
+    out.write_image("mosaic.depth.png", pipeline::mosaic_depth_image(mosaic, camera));
+    out.write_text("stitch.json", j.dump(2) + "\n");
+    out.commit();
+
+    int fell_back = 0;
+    for (const auto& p : mosaic.pairs)
+        fell_back += p.fell_back;
+    std::printf("stitched scan %s (%zu frames, %s): mosaic %dx%d px at %.3f mm/px, %d of %zu pairs fell back to "
+                "the rail; load %.0f ms, stitch %.0f ms\nwrote %s/{mosaic.png,mosaic.depth.png,stitch.json}\n",
+                scan_id.c_str(), frames.size(), config.stitch.method.c_str(), mosaic.raster.width,
+                mosaic.raster.height, mosaic.raster.mm_per_px_x, fell_back, mosaic.pairs.size(), load_ms, stitch_ms,
+                opt.out.string().c_str());
+    return 0;
+}
+
+} // namespace capwatch::app

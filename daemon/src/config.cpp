@@ -1,0 +1,144 @@
+#include "capwatch/daemon/config.h"
+
+#include "capwatch/storage/yaml_fields.h"
+
+namespace capwatch::app {
+using storage::YamlMap;
+
+namespace {
+
+constexpr double kBig = 1e6;
+
+CameraConfig parse_camera(const YamlMap& y) {
+    CameraConfig c;
+    c.backend = y.choice("backend", {"sim", "zed", "replay"}, std::string("sim"));
+    c.device = y.string("device", "");
+    c.calibration_file = y.string("calibration_file", "");
+    c.replay_set = y.string("replay_set", "");
+    if (c.backend == "zed" && c.device.empty())
+        y.fail("device", "required when backend is zed (a V4L2 device such as /dev/video0)");
+    if (c.backend == "replay" && c.replay_set.empty())
+        y.fail("replay_set", "required when backend is replay (a capture set folder)");
+    c.width = y.integer("width", 16, 8192, c.width);
+    c.height = y.integer("height", 16, 8192, c.height);
+    c.fx = y.number("fx", 1.0, 1e5, c.fx);
+    c.fy = y.number("fy", 1.0, 1e5, c.fy);
+    c.cx = y.number("cx", 0.0, c.width, c.cx);
+    c.cy = y.number("cy", 0.0, c.height, c.cy);
+    c.depth_unit_mm = y.number("depth_unit_mm", 1e-3, 10.0, c.depth_unit_mm);
+    c.height_mm = y.number("height_mm", 100.0, 5000.0, c.height_mm);
+    c.baseline_mm = y.number("baseline_mm", 1.0, 1000.0, c.baseline_mm);
+    y.reject_unknown_keys();
+    return c;
+}
+
+RailConfig parse_rail(const YamlMap& y) {
+    RailConfig r;
+    r.backend = y.choice("backend", {"sim", "grbl"}, std::string("sim"));
+    r.port = y.string("port", "");
+    if (r.backend == "grbl" && r.port.empty())
+        y.fail("port", "required when backend is grbl (a tty such as /dev/ttyACM0, or auto)");
+    r.baud = y.integer("baud", 1200, 2000000, r.baud);
+    r.first_stop_mm = y.number("first_stop_mm", 0.0, kBig, r.first_stop_mm);
+    r.stops = y.integer("stops", 1, 255, r.stops);
+    r.spacing_mm = y.number("spacing_mm", 1.0, 10000.0, r.spacing_mm);
+    r.travel_mm = y.number("travel_mm", 1.0, kBig, r.travel_mm);
+    r.feed_mm_per_min = y.number("feed_mm_per_min", 1.0, 100000.0, r.feed_mm_per_min);
+    r.settle_s = y.number("settle_s", 0.0, 60.0, r.settle_s);
+    r.home_each_scan = y.boolean("home_each_scan", r.home_each_scan);
+    if (r.stop_mm(r.stops - 1) > r.travel_mm)
+        y.fail("stops", "the last stop (" + std::to_string(r.stop_mm(r.stops - 1)) + " mm) lies beyond travel_mm (" +
+                            std::to_string(r.travel_mm) + " mm)");
+    y.reject_unknown_keys();
+    return r;
+}
+
+LightConfig parse_light(const YamlMap& y) {
+    LightConfig l;
+    l.backend = y.choice("backend", {"none", "gpio"}, std::string("none"));
+    l.chip = y.string("chip", "");
+    l.line = y.string("line", "");
+    if (l.backend == "gpio" && l.chip.empty())
+        y.fail("chip", "required when backend is gpio (e.g. gpiochip0)");
+    if (l.backend == "gpio" && l.line.empty())
+        y.fail("line", "required when backend is gpio (an offset or a line name)");
+    l.active_low = y.boolean("active_low", l.active_low);
+    l.warmup_s = y.number("warmup_s", 0.0, 60.0, l.warmup_s);
+    y.reject_unknown_keys();
+    return l;
+}
+
+BedConfig parse_bed(const YamlMap& y) {
+    BedConfig b;
+    b.x_min_mm = y.number("x_min_mm", -kBig, kBig, b.x_min_mm);
+    b.x_max_mm = y.number("x_max_mm", b.x_min_mm + 1.0, kBig, b.x_max_mm);
+    b.y_min_mm = y.number("y_min_mm", -kBig, kBig, b.y_min_mm);
+    b.y_max_mm = y.number("y_max_mm", b.y_min_mm + 1.0, kBig, b.y_max_mm);
+    y.reject_unknown_keys();
+    return b;
+}
+
+StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
+    StitchSettings s;
+    s.method = y.choice("method", {"orthographic", "row-append"}, s.method);
+    s.strip_px = y.integer("strip_px", 8, cam.height / 2, s.strip_px);
+    s.search_x_mm = y.number("search_x_mm", 0.5, 200.0, s.search_x_mm);
+    s.search_y_mm = y.number("search_y_mm", 0.5, 200.0, s.search_y_mm);
+    s.min_score = y.number("min_score", -1.0, 1.0, s.min_score);
+    s.mm_per_px = y.number("mm_per_px", 0.1, 20.0, s.mm_per_px);
+    s.rail_sigma_mm = y.number("rail_sigma_mm", 0.001, 100.0, s.rail_sigma_mm);
+    s.match_sigma_mm = y.number("match_sigma_mm", 0.001, 100.0, s.match_sigma_mm);
+    y.reject_unknown_keys();
+    return s;
+}
+
+SimulatorConfig parse_simulator(const YamlMap& y) {
+    SimulatorConfig s;
+    s.scenario = y.choice("scenario", {"default", "dense"}, s.scenario);
+    s.seed = y.integer("seed", 0, 2147483647, static_cast<int>(s.seed));
+    s.start_h = y.number("start_h", 0.0, 10000.0, s.start_h);
+    y.reject_unknown_keys();
+    return s;
+}
+
+} // namespace
+
+Config parse_config(const std::string& text, const std::string& source_name) {
+    const YamlMap root = YamlMap::parse(text, source_name);
+    Config c;
+    c.source = source_name;
+    if (auto m = root.optional_map("camera"))
+        c.camera = parse_camera(*m);
+    if (auto m = root.optional_map("rail"))
+        c.rail = parse_rail(*m);
+    if (auto m = root.optional_map("light"))
+        c.light = parse_light(*m);
+    if (auto m = root.optional_map("bed"))
+        c.bed = parse_bed(*m);
+    if (auto m = root.optional_map("stitch"))
+        c.stitch = parse_stitch(*m, c.camera);
+    if (auto m = root.optional_map("simulator"))
+        c.simulator = parse_simulator(*m);
+    if (auto m = root.optional_map("schedule")) {
+        c.schedule.interval_min = m->number("interval_min", 0.1, 1440.0, c.schedule.interval_min);
+        m->reject_unknown_keys();
+    }
+    if (auto m = root.optional_map("storage")) {
+        c.storage.state_dir = m->string("state_dir", c.storage.state_dir.string());
+        m->reject_unknown_keys();
+    }
+    root.reject_unknown_keys();
+    return c;
+}
+
+Config load_config(const std::filesystem::path& file) {
+    return parse_config(storage::read_text_file(file), file.string());
+}
+
+Config default_config() { return parse_config(embedded_sim_yaml(), "<embedded config/sim.yaml>"); }
+
+Config config_from_option(const std::optional<std::filesystem::path>& file) {
+    return file ? load_config(*file) : default_config();
+}
+
+} // namespace capwatch::app

@@ -1,0 +1,76 @@
+#include "capwatch/daemon/convert.h"
+
+namespace capwatch::app {
+
+pipeline::PinholeCamera to_pipeline(const storage::CameraInfo& c) {
+    pipeline::PinholeCamera p;
+    p.width = c.width;
+    p.height = c.height;
+    p.fx = c.fx;
+    p.fy = c.fy;
+    p.cx = c.cx;
+    p.cy = c.cy;
+    p.depth_unit_mm = c.depth_unit_mm;
+    p.height_mm = c.height_mm;
+    return p;
+}
+
+pipeline::BedRegion to_pipeline(const storage::BedInfo& b) {
+    return {b.x_min_mm, b.x_max_mm, b.y_min_mm, b.y_max_mm};
+}
+
+pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
+    pipeline::StitchConfig c;
+    c.method = s.method == "row-append" ? pipeline::StitchMethod::RowAppend : pipeline::StitchMethod::Orthographic;
+    c.strip_px = s.strip_px;
+    c.search_x_mm = s.search_x_mm;
+    c.search_y_mm = s.search_y_mm;
+    c.min_score = s.min_score;
+    c.mm_per_px = s.mm_per_px;
+    c.rail_sigma_mm = s.rail_sigma_mm;
+    c.match_sigma_mm = s.match_sigma_mm;
+    return c;
+}
+
+storage::RasterInfo to_storage(const pipeline::Raster& r) { return {r.x0_mm, r.y0_mm, r.mm_per_px_x, r.mm_per_px_y}; }
+
+storage::CaptureInfo capture_info(const Config& config, const std::string& description) {
+    storage::CaptureInfo info;
+    info.description = description;
+    const CameraConfig& c = config.camera;
+    info.camera = {c.width, c.height, c.fx, c.fy, c.cx, c.cy, c.depth_unit_mm, c.height_mm};
+    info.bed = {config.bed.x_min_mm, config.bed.x_max_mm, config.bed.y_min_mm, config.bed.y_max_mm};
+    return info;
+}
+
+sim::SimCamera to_sim(const CameraConfig& c) {
+    sim::SimCamera s;
+    s.width = c.width;
+    s.height = c.height;
+    s.fx = c.fx;
+    s.fy = c.fy;
+    s.cx = c.cx;
+    s.cy = c.cy;
+    s.height_mm = c.height_mm;
+    s.baseline_mm = c.baseline_mm;
+    s.depth_unit_mm = c.depth_unit_mm;
+    return s;
+}
+
+sim::BedScenario scenario_of(const SimulatorConfig& simulator) {
+    sim::BedScenario s = sim::scenario_preset(simulator.scenario);
+    s.seed = static_cast<uint64_t>(simulator.seed);
+    s.start_h = simulator.start_h;
+    return s;
+}
+
+std::vector<pipeline::Frame> to_pipeline_frames(const storage::ScanInfo& scan,
+                                                std::vector<storage::FrameImages>&& images) {
+    std::vector<pipeline::Frame> frames;
+    frames.reserve(images.size());
+    for (size_t i = 0; i < images.size(); ++i)
+        frames.push_back({std::move(images[i].rgb), std::move(images[i].depth), scan.frames[i].rail_mm});
+    return frames;
+}
+
+} // namespace capwatch::app

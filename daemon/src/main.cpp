@@ -1,0 +1,65 @@
+// capwatch: the command-line front end for people, scripts and bring-up.
+#include "capwatch/daemon/commands.h"
+#include "capwatch/daemon/config.h"
+#include "capwatch/storage/errors.h"
+
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <cstdio>
+
+int main(int argc, char** argv) {
+    using namespace capwatch;
+    CLI::App cli{"capwatch: watches a bed of button mushrooms grow"};
+    cli.require_subcommand(1);
+    std::optional<std::filesystem::path> config_file;
+    std::string log_level = "info";
+    cli.add_option("--config", config_file, "config file (default: the embedded config/sim.yaml)")->check(CLI::ExistingFile);
+    cli.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+        ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
+    cli.add_flag_callback("--version", [] {
+        std::printf("capwatch %s\n", CAPWATCH_VERSION_TEXT);
+        std::exit(0);
+    }, "print the version");
+
+    app::SimulateOptions sim;
+    auto* simulate = cli.add_subcommand("simulate", "write a capture set of the simulated bed");
+    simulate->add_option("--out", sim.out, "capture set folder to create")->required();
+    simulate->add_option("--scans", sim.scans, "number of scans")->check(CLI::Range(1, 100000));
+    simulate->add_option("--seed", sim.seed, "scenario seed");
+    simulate->add_option("--scenario", sim.scenario, "scenario preset")->check(CLI::IsMember({"default", "dense"}));
+    simulate->add_option("--interval-min", sim.interval_min, "bed time between scans, min")->check(CLI::Range(0.1, 1440.0));
+    simulate->add_option("--start-h", sim.start_h, "bed time of the first scan, h into the flush")->check(CLI::Range(0.0, 10000.0));
+    simulate->add_option("--start-time", sim.start_time, "wall time of the first scan (UTC)");
+    simulate->add_option("--threads", sim.threads, "render threads (0: all cores)")->check(CLI::Range(0, 256));
+
+    app::StitchOptions st;
+    auto* stitch = cli.add_subcommand("stitch", "stitch one scan of a capture set into a mosaic");
+    stitch->add_option("SCAN_DIR", st.scan_dir, "a scan folder: <set>/scans/<scan_id>")->required();
+    stitch->add_option("--out", st.out, "output folder")->required();
+    stitch->add_option("--method", st.method, "override stitch.method")
+        ->check(CLI::IsMember({"orthographic", "row-append"}));
+
+    CLI11_PARSE(cli, argc, argv);
+
+    auto logger = spdlog::stderr_color_mt("capwatch");
+    logger->set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
+    spdlog::set_default_logger(logger);
+    spdlog::set_level(spdlog::level::from_str(log_level));
+
+    try {
+        const app::Config config = app::config_from_option(config_file);
+        if (*simulate)
+            return app::run_simulate(config, sim);
+        if (*stitch)
+            return app::run_stitch(config, st);
+    } catch (const storage::FormatError& e) {
+        spdlog::error("{}", e.what());
+        return 1;
+    } catch (const std::exception& e) {
+        spdlog::error("{}", e.what());
+        return 1;
+    }
+    return 2;
+}

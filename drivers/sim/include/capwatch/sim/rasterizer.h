@@ -1,0 +1,57 @@
+#pragma once
+// A small z-buffer triangle rasterizer for the simulated camera: every
+// surface of the bed is a triangle mesh in bed coordinates, projected through
+// the pinhole of capture-format.md, so perspective, parallax, the sides of
+// tall caps and occlusion come out as a real camera would see them.
+// Hand-written: OpenCV has no z-buffer, and a GL context is not available on
+// CI machines or inside the daemon.
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <vector>
+
+namespace capwatch::sim {
+
+enum class SurfaceKind : uint8_t { None = 0, Casing = 1, Rim = 2, Floor = 3, CapTop = 4, CapSide = 5 };
+
+constexpr int32_t surface_code(SurfaceKind kind, int id = 0) { return (int32_t(kind) << 24) | (id & 0xFFFFFF); }
+constexpr SurfaceKind surface_kind(int32_t code) { return SurfaceKind(uint32_t(code) >> 24); }
+constexpr int surface_id(int32_t code) { return code & 0xFFFFFF; }
+
+struct MeshVertex {
+    float x, y, h;     // bed mm; h above the casing
+    float nx, ny, nz;  // unit surface normal
+};
+
+struct Mesh {
+    int32_t surface = 0;             // surface_code() of every triangle
+    std::vector<MeshVertex> vertices;
+    std::vector<uint32_t> indices;   // three per triangle
+    float x_min = 0, x_max = 0, y_min = 0, y_max = 0, h_max = 0; // bounds, for view culling
+
+    void update_bounds();
+};
+
+// Pinhole looking straight down from (cam_x, cam_y) at height `height_mm`.
+struct View {
+    int width = 1280, height = 720;
+    double fx = 693, fy = 693, cx = 639.5, cy = 359.5;
+    double height_mm = 749.0;
+    double cam_x = 0, cam_y = 0;
+    // Whether any part of a mesh can project into the image.
+    bool may_see(const Mesh& mesh) const;
+};
+
+struct GBuffer {
+    cv::Mat1f z;        // depth along the optical axis, mm; +inf = nothing
+    cv::Mat1i surface;  // surface_code of the visible surface
+    cv::Mat3f world;    // bed point (x, y, h) seen by the pixel
+    cv::Mat3f normal;
+
+    void reset(int width, int height);
+};
+
+void rasterize(const Mesh& mesh, const View& view, GBuffer& gbuffer);
+
+} // namespace capwatch::sim

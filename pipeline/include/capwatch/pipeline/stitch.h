@@ -1,0 +1,118 @@
+#pragma once
+// Stitching the frames of one scan into a bed mosaic.
+//
+// Two methods, chosen by StitchConfig::method:
+//
+//  * RowAppend, the paper's: a 100 px strip from the bottom of frame i is
+//    found in frame i+1 by cv::matchTemplate (TM_CCOEFF_NORMED) in a band
+//    predicted from the rail positions, and frame i+1's new bottom rows are
+//    appended. Each bed row then comes from 300+ mm off-axis, so tall caps
+//    appear displaced by parallax (a 40 mm cap ~19 mm) and their sides show.
+//
+//  * Orthographic (default): every frame pixel is back-projected with its own
+//    depth into bed coordinates, so the strips are matched in a view where
+//    casing and caps move alike (no parallax bias in the offsets), the frame
+//    positions are solved from the matches and the reported rail positions
+//    together, and each bed point is taken from the frame that sees it
+//    closest to nadir. The result is the bed seen straight from above.
+//
+// Errors: a contract violation (frames of different sizes, wrong pixel types)
+// throws std::invalid_argument; degenerate data (no texture, no depth) is not
+// an error: the stitcher falls back and says so in `warnings`.
+
+#include "capwatch/pipeline/geometry.h"
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace capwatch::pipeline {
+
+struct Frame {
+    cv::Mat rgb;           // CV_8UC3, BGR
+    cv::Mat depth;         // CV_16UC1; value * depth_unit_mm = Z in mm; 0 = unknown
+    double rail_mm = 0.0;  // position the rail controller reported
+};
+
+enum class StitchMethod { Orthographic, RowAppend };
+
+struct StitchConfig {
+    StitchMethod method = StitchMethod::Orthographic;
+    int strip_px = 100;            // template strip height in frame pixels (paper: 100)
+    double search_x_mm = 6.0;      // match search half-width across the rail
+    double search_y_mm = 8.0;      // ... and along it, around the rail-predicted offset
+    double min_score = 0.5;        // TM_CCOEFF_NORMED below this: use the rail's offset
+    double mm_per_px = 1.0;        // mosaic resolution (orthographic method)
+    double rail_sigma_mm = 0.3;    // expected error of one reported rail position
+    double match_sigma_mm = 0.1;   // expected error of one strip match
+    double min_height_mm = -400.0; // surface heights outside this range are depth
+    double max_height_mm = 160.0;  //   errors and are ignored
+    double wall_footprint = 0.35;  // a pixel whose bed footprint is under this share of a
+                                   //   flat pixel's sees a wall (a cap's side), not a top
+    int edge_guard_px = 3;         // stereo block matching spreads a nearer surface's depth this
+    double edge_step_mm = 10.0;    //   far into a farther one: such pixels (this much farther
+                                   //   than a neighbour) are not trusted
+    double average_reach_mm = 65.0; // heights average the frames whose centre is this near
+    double fill_reach_mm = 12.0;   // unknown heights beside known ones are filled from the lower
+                                   //   neighbours (occlusion and edge holes are the background);
+                                   //   0 disables
+};
+
+struct PairOffset {
+    cv::Point2d offset_px;     // displacement of frame i+1 from frame i, px at the casing plane
+    cv::Point2d predicted_px;  // the same from the reported rail positions
+    double score = 0.0;        // TM_CCOEFF_NORMED at the peak
+    bool fell_back = false;    // score too low or peak at the search edge: predicted used
+    std::string reason;        // why it fell back
+};
+
+struct Mosaic {
+    StitchMethod method = StitchMethod::Orthographic;
+    cv::Mat rgb;        // CV_8UC3 on `raster`
+    cv::Mat height_mm;  // CV_32FC1 surface height above the casing; NaN = unknown
+    cv::Mat filled;     // CV_8UC1, 255 where the height was filled in from neighbours, not measured
+    Raster raster;
+    std::vector<PairOffset> pairs;        // frames.size() - 1 entries
+    std::vector<cv::Point2d> camera_mm;   // estimated optical-centre position per frame, bed mm
+    std::vector<std::string> warnings;
+};
+
+// Stitches one scan's frames (in rail order) and crops to `region`.
+Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
+              const StitchConfig& config);
+
+// Depth image of a mosaic (Z = height_mm of the camera - surface height) in
+// the camera's depth units, 0 where unknown: the contract's mosaic.depth.png.
+cv::Mat mosaic_depth_image(const Mosaic& mosaic, const PinholeCamera& camera);
+
+// --- stages, exposed for tests and benchmarks -----------------------------
+
+struct MatchResult {
+    cv::Point2d shift_px;  // where the template's top-left corner lies in the search image
+    double score = 0.0;
+    bool ok = false;
+    std::string reason;
+};
+
+// TM_CCOEFF_NORMED match of `templ` in `search` (same type, CV_8U or CV_32F) with
+// sub-pixel refinement. Not ok when the template has no texture, the score is
+// under `min_score`, or the peak sits on the edge of the search range.
+MatchResult match_template(const cv::Mat& search, const cv::Mat& templ, double min_score);
+
+// Least-squares frame positions along one axis: priors `reported[i]`
+// (weight 1/rail_sigma^2) and relative measurements c[i+1]-c[i] = step[i]
+// (weight 1/match_sigma^2 where `use_step[i]`).
+std::vector<double> solve_positions(std::span<const double> reported, std::span<const double> step,
+                                    std::span<const uint8_t> use_step, double rail_sigma_mm,
+                                    double match_sigma_mm);
+
+// Whether the depth at frame pixel (u, v) is likely foreground fattening:
+// the pixel lies on the near side of a depth step (within `guard_px` of a
+// pixel more than `step` depth units farther) and its gray value is nearer
+// the far side's than that of the near surface `guard_px + 1` inside.
+bool is_fattened_depth(const cv::Mat& depth, const cv::Mat1b& gray, int u, int v, int guard_px, int step);
+
+} // namespace capwatch::pipeline

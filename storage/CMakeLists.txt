@@ -1,0 +1,11 @@
+# Files on disk: capture sets, scan exports, and (later) the growth database.
+add_library(capwatch_storage STATIC
+  src/yaml_fields.cpp
+  src/capture_set.cpp
+  src/atomic_dir.cpp
+)
+target_include_directories(capwatch_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(capwatch_storage
+  PUBLIC capwatch::opencv capwatch::yaml
+  PRIVATE capwatch_warnings)
+add_library(capwatch::storage ALIAS capwatch_storage)

@@ -1,0 +1,103 @@
+#include "capwatch/storage/atomic_dir.h"
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <fstream>
+#include <random>
+#include <system_error>
+
+namespace capwatch::storage {
+namespace fs = std::filesystem;
+
+StagedOutput::StagedOutput(fs::path target) : m_target(std::move(target)) {
+    std::error_code ec;
+    fs::create_directories(m_target, ec);
+    if (ec)
+        throw IoError(m_target.string() + ": cannot create folder: " + ec.message());
+    std::random_device rd;
+    m_staging = m_target / (".staging-" + std::to_string(rd()));
+    fs::create_directory(m_staging, ec);
+    if (ec)
+        throw IoError(m_staging.string() + ": cannot create folder: " + ec.message());
+}
+
+StagedOutput::~StagedOutput() {
+    std::error_code ec;
+    fs::remove_all(m_staging, ec); // best effort; never throws
+}
+
+void StagedOutput::write_text(const std::string& name, const std::string& text) {
+    write_text_file(m_staging / name, text);
+    m_names.push_back(name);
+}
+
+void StagedOutput::write_image(const std::string& name, const cv::Mat& image) {
+    write_image_file(m_staging / name, image);
+    m_names.push_back(name);
+}
+
+void write_text_file(const fs::path& p, const std::string& text) {
+    std::ofstream out(p, std::ios::binary | std::ios::trunc);
+    out << text;
+    out.close();
+    if (!out)
+        throw IoError(p.string() + ": cannot write");
+}
+
+void write_image_file(const fs::path& p, const cv::Mat& image) {
+    std::vector<int> params;
+    const std::string ext = p.extension().string();
+    if (ext == ".png")
+        params = {cv::IMWRITE_PNG_COMPRESSION, 1}; // fast; these files are written every scan
+    else if (ext == ".jpg" || ext == ".jpeg")
+        params = {cv::IMWRITE_JPEG_QUALITY, 90};
+    bool ok = false;
+    try {
+        ok = cv::imwrite(p.string(), image, params);
+    } catch (const cv::Exception& e) {
+        throw IoError(p.string() + ": cannot write image: " + e.what());
+    }
+    if (!ok)
+        throw IoError(p.string() + ": cannot write image");
+}
+
+void StagedOutput::commit() {
+    for (const auto& name : m_names) {
+        std::error_code ec;
+        fs::rename(m_staging / name, m_target / name, ec);
+        if (ec)
+            throw IoError((m_target / name).string() + ": cannot move into place: " + ec.message());
+    }
+}
+
+StagedDir::StagedDir(fs::path final_path) : m_final(std::move(final_path)) {
+    std::random_device rd;
+    std::string name = ".";
+    name += m_final.filename().string();
+    name += ".partial-";
+    name += std::to_string(rd());
+    m_staging = m_final.parent_path() / name;
+    std::error_code ec;
+    fs::create_directories(m_staging, ec);
+    if (ec)
+        throw IoError(m_staging.string() + ": cannot create folder: " + ec.message());
+}
+
+StagedDir::~StagedDir() {
+    if (m_committed)
+        return;
+    std::error_code ec;
+    fs::remove_all(m_staging, ec);
+}
+
+void StagedDir::commit() {
+    std::error_code ec;
+    if (fs::exists(m_final, ec))
+        throw IoError(m_final.string() + ": already exists");
+    fs::rename(m_staging, m_final, ec);
+    if (ec)
+        throw IoError(m_final.string() + ": cannot move " + m_staging.string() + " into place: " + ec.message());
+    m_committed = true;
+}
+
+} // namespace capwatch::storage

@@ -1,1 +1,45 @@
+# Unit and integration tests (Catch2 v2), each TEST_CASE a ctest test.
+#
+# Tags: [sim] renders simulated frames (seconds each; too slow under qemu, so
+# the cross-test run leaves them out), [slow] runs many scans.
+find_package(Catch2 2 REQUIRED)
+include(Catch)
 
+# Our own main: Catch2WithMain is not dependable on Ubuntu 22.04's package.
+add_library(capwatch_catch_main STATIC catch_main.cpp)
+target_link_libraries(capwatch_catch_main PUBLIC Catch2::Catch2)
+
+set(CAPWATCH_TEST_SPEC "")
+if(CMAKE_CROSSCOMPILING)
+  set(CAPWATCH_TEST_SPEC "~[sim]")
+endif()
+
+# capwatch_add_test(NAME SOURCES a.cpp b.cpp LIBS lib...)
+function(capwatch_add_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+  target_link_libraries(${name} PRIVATE capwatch_catch_main capwatch_warnings ${T_LIBS})
+  target_compile_definitions(${name} PRIVATE
+    CAPWATCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CAPWATCH_CLI="$<TARGET_FILE:capwatch>")
+  catch_discover_tests(${name} TEST_PREFIX "${name}: " TEST_SPEC ${CAPWATCH_TEST_SPEC}
+                       PROPERTIES TIMEOUT 900)
+endfunction()
+
+capwatch_add_test(test_storage
+  SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp
+  LIBS capwatch::storage)
+capwatch_add_test(test_pipeline
+  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp
+  LIBS capwatch::pipeline)
+capwatch_add_test(test_drivers
+  SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp
+  LIBS capwatch::drivers)
+capwatch_add_test(test_daemon
+  SOURCES daemon/test_config.cpp daemon/test_time_text.cpp
+  LIBS capwatch_app)
+capwatch_add_test(test_integration
+  SOURCES integration/test_stitch_accuracy.cpp integration/test_cli.cpp
+  LIBS capwatch_app)
+add_dependencies(test_integration capwatch)

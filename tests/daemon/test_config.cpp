@@ -1,0 +1,56 @@
+#include "capwatch/daemon/config.h"
+#include "capwatch/storage/errors.h"
+
+#include "temp_dir.h"
+
+#include <catch2/catch.hpp>
+
+#include <fstream>
+
+using namespace capwatch::app;
+using Catch::Matchers::Contains;
+
+TEST_CASE("The embedded simulator config is valid", "[config]") {
+    const Config c = default_config();
+    CHECK(c.camera.backend == "sim");
+    CHECK(c.rail.stops == 17);
+    CHECK(c.rail.spacing_mm == Approx(60.0));
+    CHECK(c.rail.stop_mm(16) == Approx(960.0));
+    CHECK(c.camera.height_mm == Approx(749.0));
+    CHECK(c.stitch.method == "orthographic");
+    CHECK(c.schedule.interval_min == Approx(10.0));
+}
+
+TEST_CASE("The Jetson deployment config is valid", "[config]") {
+    const Config c = load_config(std::string(CAPWATCH_SOURCE_DIR) + "/config/capwatch.yaml");
+    CHECK(c.camera.backend == "zed");
+    CHECK(c.rail.backend == "grbl");
+    CHECK(c.rail.port == "/dev/ttyACM0");
+    CHECK(c.light.backend == "gpio");
+    CHECK(c.storage.state_dir == "/var/lib/capwatch");
+    CHECK(c.rail.home_each_scan);
+}
+
+TEST_CASE("Config errors name the file, line, key path and expectation", "[config][bad-input]") {
+    CHECK_THROWS_WITH(parse_config("stitch:\n  strip_pxx: 100\n", "a.yaml"),
+                      Contains("a.yaml:2:3") && Contains("stitch.strip_pxx: unknown key"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  spacing_mm: sixty\n", "b.yaml"),
+                      Contains("b.yaml:2:15") && Contains("rail.spacing_mm") && Contains("expected a number"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  stops: 0\n", "c.yaml"), Contains("rail.stops") && Contains("[1, 255]"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  backend: grbl\n", "d.yaml"), Contains("rail.port") && Contains("required"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  stops: 20\n", "e.yaml"), Contains("beyond travel_mm"));
+    CHECK_THROWS_WITH(parse_config("camera:\n  backend: kinect\n", "f.yaml"),
+                      Contains("camera.backend") && Contains("one of sim, zed, replay"));
+    CHECK_THROWS_WITH(parse_config("bed: 5\n", "g.yaml"), Contains("bed: expected a mapping"));
+    CHECK_THROWS_WITH(parse_config("light:\n  backend: gpio\n  chip: gpiochip0\n", "h.yaml"), Contains("light.line"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  home_each_scan: maybe\n", "i.yaml"), Contains("true or false"));
+    CHECK_THROWS_WITH(parse_config("colour: blue\n", "j.yaml"), Contains("colour: unknown key"));
+}
+
+TEST_CASE("A config file that cannot be read is named", "[config][bad-input]") {
+    capwatch::testing::TempDir dir("config");
+    CHECK_THROWS_WITH(load_config(dir / "absent.yaml"), Contains("absent.yaml") && Contains("cannot be read"));
+    std::ofstream(dir / "broken.yaml") << "rail: [\n";
+    CHECK_THROWS_AS(load_config(dir / "broken.yaml"), capwatch::storage::FormatError);
+    CHECK_THROWS_WITH(load_config(dir.path()), Contains("is a folder"));
+}

@@ -1,0 +1,178 @@
+// The `capwatch` binary run as a user runs it, in its own process, on a
+// small simulated camera (a quarter of the ZED's resolution, same field of
+// view) so each case takes about a second.
+#include "temp_dir.h"
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+using capwatch::testing::TempDir;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Result {
+    int exit_code;
+    std::string output; // stdout and stderr together
+};
+
+Result run_cli(const std::string& args, const fs::path& log) {
+    const std::string cmd = std::string(CAPWATCH_CLI) + " " + args + " > '" + log.string() + "' 2>&1";
+    const int status = std::system(cmd.c_str());
+    std::ifstream in(log);
+    std::stringstream text;
+    text << in.rdbuf();
+    return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, text.str()};
+}
+
+constexpr const char* kSmallCamera = R"(camera:
+  width: 320
+  height: 180
+  fx: 173.25
+  fy: 173.25
+  cx: 159.5
+  cy: 89.5
+stitch:
+  strip_px: 25
+  mm_per_px: 4.0
+)";
+
+struct SimulatedSet {
+    TempDir dir{"cli"};
+    fs::path config = dir / "small.yaml";
+    fs::path set = dir / "set";
+    fs::path out = dir / "out";
+    fs::path log = dir / "log.txt";
+    SimulatedSet() {
+        std::ofstream(config) << kSmallCamera;
+        const Result r = run_cli("--config '" + config.string() + "' simulate --out '" + set.string() +
+                                     "' --scans 2 --seed 9 --start-h 34",
+                                 log);
+        INFO(r.output);
+        REQUIRE(r.exit_code == 0);
+    }
+    Result stitch(const std::string& scan = "000001") {
+        return run_cli("--config '" + config.string() + "' stitch '" + (set / "scans" / scan).string() + "' --out '" +
+                           out.string() + "'",
+                       log);
+    }
+    bool out_is_empty() const { return !fs::exists(out) || fs::is_empty(out); }
+};
+
+} // namespace
+
+TEST_CASE("capwatch simulate writes a capture set per the contract", "[cli]") {
+    SimulatedSet s;
+    const fs::path scan = s.set / "scans" / "000002";
+    CHECK(fs::is_regular_file(s.set / "capture.yaml"));
+    for (const char* f : {"scan.yaml", "00.rgb.png", "16.depth.png", "gt/labels.png", "gt/gt.yaml"})
+        CHECK(fs::is_regular_file(scan / f));
+    CHECK_FALSE(fs::exists(s.set / "scans" / "000003"));
+    const cv::Mat depth = cv::imread((scan / "05.depth.png").string(), cv::IMREAD_UNCHANGED);
+    CHECK(depth.type() == CV_16UC1);
+    CHECK(depth.cols == 320);
+    const cv::Mat labels = cv::imread((scan / "gt" / "labels.png").string(), cv::IMREAD_UNCHANGED);
+    CHECK(labels.type() == CV_16UC1);
+    CHECK(labels.cols == 580);
+    CHECK(labels.rows == 1200);
+    double max_label = 0;
+    cv::minMaxLoc(labels, nullptr, &max_label);
+    CHECK(max_label > 0);
+    std::ifstream yaml(scan / "scan.yaml");
+    std::stringstream text;
+    text << yaml.rdbuf();
+    CHECK_THAT(text.str(), Contains("started_at: \"2025-03-18T08:10:00Z\"") && Contains("rail_mm: 960.0"));
+}
+
+TEST_CASE("capwatch stitch writes the mosaic, its depth and stitch.json", "[cli]") {
+    SimulatedSet s;
+    const Result r = s.stitch();
+    INFO(r.output);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.output, Contains("stitched scan 000001"));
+    const cv::Mat mosaic = cv::imread((s.out / "mosaic.png").string(), cv::IMREAD_UNCHANGED);
+    const cv::Mat depth = cv::imread((s.out / "mosaic.depth.png").string(), cv::IMREAD_UNCHANGED);
+    CHECK(mosaic.type() == CV_8UC3);
+    CHECK(depth.type() == CV_16UC1);
+    CHECK(mosaic.size() == depth.size());
+    std::ifstream in(s.out / "stitch.json");
+    const auto j = nlohmann::json::parse(in);
+    CHECK(j["format"] == "capwatch-stitch/1");
+    CHECK(j["raster"]["mm_per_px_x"].get<double>() == Approx(4.0));
+    CHECK(j["raster"]["width"].get<int>() == mosaic.cols);
+    REQUIRE(j["pairs"].size() == 16);
+    for (const auto& p : j["pairs"]) {
+        CHECK(p["offset_px"][1].get<double>() == Approx(13.88).margin(0.5)); // 60 mm at a quarter of 693 px
+        CHECK(p.contains("score"));
+        CHECK(p.contains("fell_back"));
+    }
+    // Mosaic depth is Z in depth units: casing ~749 mm, caps nearer.
+    CHECK(depth.at<uint16_t>(depth.rows / 2, 10) > 7000);
+    CHECK_FALSE(fs::exists(s.out / ".staging"));
+}
+
+TEST_CASE("capwatch stitch refuses bad frames, naming the file, and writes nothing", "[cli][bad-input]") {
+    SimulatedSet s;
+    const fs::path scan = s.set / "scans" / "000001";
+    SECTION("a missing frame") {
+        fs::remove(scan / "03.rgb.png");
+        const Result r = s.stitch();
+        CHECK(r.exit_code == 1);
+        CHECK_THAT(r.output, Contains("03.rgb.png") && Contains("missing"));
+    }
+    SECTION("a truncated PNG") {
+        fs::resize_file(scan / "04.depth.png", 100);
+        const Result r = s.stitch();
+        CHECK(r.exit_code == 1);
+        CHECK_THAT(r.output, Contains("04.depth.png") && Contains("cannot be decoded"));
+    }
+    SECTION("an 8-bit depth image") {
+        cv::imwrite((scan / "02.depth.png").string(), cv::Mat(180, 320, CV_8UC1, cv::Scalar(70)));
+        const Result r = s.stitch();
+        CHECK(r.exit_code == 1);
+        CHECK_THAT(r.output, Contains("02.depth.png") && Contains("8-bit"));
+    }
+    SECTION("a frame of the wrong size") {
+        cv::imwrite((scan / "07.rgb.png").string(), cv::Mat(720, 1280, CV_8UC3, cv::Scalar(1, 2, 3)));
+        const Result r = s.stitch();
+        CHECK(r.exit_code == 1);
+        CHECK_THAT(r.output, Contains("07.rgb.png") && Contains("expected 320x180"));
+    }
+    SECTION("a YAML field of the wrong type") {
+        std::ifstream in(scan / "scan.yaml");
+        std::stringstream text;
+        text << in.rdbuf();
+        std::string t = text.str();
+        t.replace(t.find("rail_mm: 120.0"), 14, "rail_mm: [120]");
+        std::ofstream(scan / "scan.yaml") << t;
+        const Result r = s.stitch();
+        CHECK(r.exit_code == 1);
+        CHECK_THAT(r.output, Contains("scan.yaml:") && Contains("frames[2].rail_mm"));
+    }
+    CHECK(s.out_is_empty());
+}
+
+TEST_CASE("capwatch refuses a bad config and an existing capture set", "[cli][bad-input]") {
+    SimulatedSet s;
+    std::ofstream(s.dir / "bad.yaml") << "stitch:\n  method: mosaic\n";
+    const Result bad = run_cli("--config '" + (s.dir / "bad.yaml").string() + "' stitch '" +
+                                   (s.set / "scans" / "000001").string() + "' --out '" + s.out.string() + "'",
+                               s.log);
+    CHECK(bad.exit_code == 1);
+    CHECK_THAT(bad.output, Contains("bad.yaml:2:11") && Contains("stitch.method"));
+    CHECK(s.out_is_empty());
+    const Result again = run_cli("simulate --out '" + s.set.string() + "' --scans 1", s.log);
+    CHECK(again.exit_code == 1);
+    CHECK_THAT(again.output, Contains("already there"));
+    const Result usage = run_cli("stitch", s.log);
+    CHECK(usage.exit_code != 0);
+    const Result not_scan = run_cli("stitch '" + s.set.string() + "' --out '" + s.out.string() + "'", s.log);
+    CHECK(not_scan.exit_code == 1);
+    CHECK_THAT(not_scan.output, Contains("not a scan folder"));
+}

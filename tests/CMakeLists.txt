@@ -1,7 +1,8 @@
 # Unit and integration tests (Catch2 v2), each TEST_CASE a ctest test.
 #
 # Tags: [sim] renders simulated frames (seconds each; too slow under qemu, so
-# the cross-test run leaves them out), [slow] runs many scans.
+# the cross-test run leaves them out), [slow] runs many scans, [cli] runs the
+# capwatch binary as a process (left out under emulation too).
 find_package(Catch2 2 REQUIRED)
 include(Catch)
 
@@ -11,7 +12,7 @@ target_link_libraries(capwatch_catch_main PUBLIC Catch2::Catch2)
 
 set(CAPWATCH_TEST_SPEC "")
 if(CMAKE_CROSSCOMPILING)
-  set(CAPWATCH_TEST_SPEC "~[sim]")
+  set(CAPWATCH_TEST_SPEC "~[sim]~[cli]")
 endif()
 
 # capwatch_add_test(NAME SOURCES a.cpp b.cpp LIBS lib...)

@@ -24,7 +24,7 @@ size_t peak_count(const BedModel& m) {
 }
 } // namespace
 
-TEST_CASE("The bed is the same for a seed and differs between seeds", "[sim][model]") {
+TEST_CASE("The bed is the same for a seed and differs between seeds", "[model]") {
     const BedModel a(seeded(5)), b(seeded(5)), c(seeded(6));
     const BedState sa = a.state_at(36), sb = b.state_at(36), sc = c.state_at(36);
     REQUIRE(sa.caps.size() == sb.caps.size());
@@ -37,7 +37,7 @@ TEST_CASE("The bed is the same for a seed and differs between seeds", "[sim][mod
     CHECK(differs);
 }
 
-TEST_CASE("About 300 caps are in view at the peak, more in the dense scenario", "[sim][model]") {
+TEST_CASE("About 300 caps are in view at the peak, more in the dense scenario", "[model]") {
     for (uint64_t seed : {11u, 12u, 13u}) {
         const size_t peak = peak_count(BedModel(seeded(seed)));
         CHECK(peak >= 250);
@@ -47,7 +47,7 @@ TEST_CASE("About 300 caps are in view at the peak, more in the dense scenario", 
     CHECK_THROWS_WITH(scenario_preset("sparse"), Catch::Matchers::Contains("known: default, dense"));
 }
 
-TEST_CASE("Caps grow along logistic curves from pins to 35-65 mm and flatten", "[sim][model]") {
+TEST_CASE("Caps grow along logistic curves from pins to 35-65 mm and flatten", "[model]") {
     BedScenario s = seeded(21);
     s.picking = false;
     const BedModel m(s);
@@ -75,7 +75,7 @@ TEST_CASE("Caps grow along logistic curves from pins to 35-65 mm and flatten", "
     }
 }
 
-TEST_CASE("Caps cluster and touch but never occupy the same place", "[sim][model]") {
+TEST_CASE("Caps cluster and touch but never occupy the same place", "[model]") {
     const BedModel m(seeded(31));
     const BedState st = m.state_at(38);
     int touching = 0;
@@ -90,7 +90,7 @@ TEST_CASE("Caps cluster and touch but never occupy the same place", "[sim][model
     CHECK(touching >= 60);
 }
 
-TEST_CASE("Picking removes caps of picking size between two scans", "[sim][model]") {
+TEST_CASE("Picking removes caps of picking size between two scans", "[model]") {
     const BedScenario s = seeded(41);
     const BedModel m(s);
     const double before = s.picking_first_h - 0.1, after = s.picking_first_h + 0.1;
@@ -106,7 +106,7 @@ TEST_CASE("Picking removes caps of picking size between two scans", "[sim][model
     CHECK(m.harvested_between(after, after + 1).empty());
 }
 
-TEST_CASE("The casing has relief of several mm; rims stand above it", "[sim][model]") {
+TEST_CASE("The casing has relief of several mm and rims stand above it", "[model]") {
     const BedModel m(seeded(51));
     double lo = 1e9, hi = -1e9;
     for (double x = -250; x <= 250; x += 3)
@@ -124,7 +124,7 @@ TEST_CASE("The casing has relief of several mm; rims stand above it", "[sim][mod
     CHECK(bin.y1 - bin.y0 == Approx(444.5));
 }
 
-TEST_CASE("The rail is a little off where it says it is", "[sim][model]") {
+TEST_CASE("The rail is a little off where it says it is", "[model]") {
     const BedModel m(seeded(61));
     double worst_y = 0, worst_x = 0;
     for (int scan = 0; scan < 5; ++scan)
@@ -139,7 +139,7 @@ TEST_CASE("The rail is a little off where it says it is", "[sim][model]") {
     CHECK(worst_x < 2.0);
 }
 
-TEST_CASE("Ground truth labels are the cap seen highest from straight above", "[sim][model]") {
+TEST_CASE("Ground truth labels are the cap seen highest from straight above", "[model]") {
     const BedModel m(seeded(71));
     const BedState st = m.state_at(38);
     TopRaster r;

@@ -1,0 +1,62 @@
+# capwatch: the README's commands. Each installs what is missing first.
+#
+#   make demo    simulate a few scans and stitch them (the main job so far)
+#   make test    build and run every test
+#   make bench   speed and accuracy figures (medians)
+#   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
+#   make cross-test  run the unit tests of the cross build under qemu
+
+BUILD     ?= build
+CROSS     ?= build-aarch64
+SYSROOT   ?= $(CURDIR)/build/sysroot-arm64
+JOBS      ?= $(shell nproc)
+DEMO      ?= $(CURDIR)/demo
+CMAKE_ARGS ?=
+
+.PHONY: all deps configure build demo test bench cross cross-deps cross-test clean
+
+all: build
+
+deps:
+	@.ci/install-deps host lib
+
+configure: deps
+	@cmake -S . -B $(BUILD) -G Ninja -DCMAKE_BUILD_TYPE=Release -DCAPWATCH_WERROR=ON $(CMAKE_ARGS) > /dev/null
+
+build: configure
+	@cmake --build $(BUILD) -j $(JOBS)
+
+demo: build
+	@rm -rf $(DEMO)
+	@echo "== simulating 3 scans of the bed (10 min apart) into $(DEMO)/capture"
+	@$(BUILD)/capwatch simulate --out $(DEMO)/capture --scans 3 --start-h 36
+	@echo
+	@for id in 000001 000002 000003; do \
+	  $(BUILD)/capwatch stitch $(DEMO)/capture/scans/$$id --out $(DEMO)/mosaic/$$id || exit 1; done
+	@echo
+	@echo "== done. Look at:"
+	@echo "   $(DEMO)/capture/scans/000001/08.rgb.png   a camera frame (and 08.depth.png, 0.1 mm units)"
+	@echo "   $(DEMO)/mosaic/000001/mosaic.png          the bed seen straight from above"
+	@echo "   $(DEMO)/mosaic/000001/stitch.json         frame offsets, match scores, raster"
+
+test: build
+	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure
+
+bench: build
+	@$(BUILD)/capwatch-bench --simulate-128
+
+cross-deps:
+	@.ci/install-deps host lib cross
+	@cross/make-sysroot.sh $(SYSROOT)
+
+cross: cross-deps
+	@cmake -S . -B $(CROSS) -G Ninja -DCMAKE_BUILD_TYPE=Release -DCAPWATCH_WERROR=ON \
+	  -DCMAKE_TOOLCHAIN_FILE=$(CURDIR)/cross/aarch64-linux-gnu.cmake -DCAPWATCH_SYSROOT=$(SYSROOT) > /dev/null
+	@cmake --build $(CROSS) -j $(JOBS)
+	@file $(CROSS)/capwatch
+
+cross-test: cross
+	@cd $(CROSS) && ctest -j $(JOBS) --output-on-failure --timeout 900
+
+clean:
+	rm -rf $(BUILD) $(CROSS) $(DEMO)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Builds a Debian 12 arm64 sysroot for cross-compiling capwatch.
 #
-# Usage: cross/make-sysroot.sh [DIR]     (default: build/sysroot-arm64)
+# Usage: cross/make-sysroot.sh [DIR]        build one (default: build/sysroot-arm64)
+#        cross/make-sysroot.sh --fix DIR    only fix up a tree copied from a Jetson
 #
 # Why mmdebstrap and not multiarch: the arm64 -dev packages cannot all be
 # co-installed with the native ones (OpenCV's imgcodecs/videoio conflict), so
@@ -14,6 +15,35 @@
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/.." && pwd)
+
+# Absolute symlinks point into the host once the tree is a sysroot: make
+# each relative to the sysroot's own root. Then the update-alternatives
+# links that libblas3/liblapack3's postinst would make (OpenCV links them).
+fix_tree() {
+    local tree=$1
+    find "$tree" -type l -lname '/*' -print0 | while IFS= read -r -d '' link; do
+        target=$(readlink "$link")
+        rel=$(realpath -m --relative-to="$(dirname "$link")" "$tree$target")
+        ln -sfn "$rel" "$link"
+    done
+    local multi="$tree/usr/lib/aarch64-linux-gnu"
+    for lib in blas lapack; do
+        for so in "lib$lib.so.3" "lib$lib.so"; do
+            impl=$(ls -d "$multi"/$lib/"$so" "$multi"/openblas-pthread/"$so" 2>/dev/null | head -n1 || true)
+            if [[ -n $impl && ! -e $multi/$so ]]; then
+                ln -sfn "$(realpath -m --relative-to="$multi" "$impl")" "$multi/$so"
+            fi
+        done
+    done
+}
+
+if [[ ${1:-} == --fix ]]; then
+    [[ -d ${2:-} ]] || { echo "usage: $0 --fix DIR" >&2; exit 2; }
+    fix_tree "$2"
+    echo "fixed up $2"
+    exit 0
+fi
+
 dir=${1:-$root/build/sysroot-arm64}
 suite=${CAPWATCH_SYSROOT_SUITE:-bookworm}
 stamp="$dir/.capwatch-sysroot"
@@ -44,24 +74,7 @@ include=$(IFS=,; echo "${pkgs[*]}")
 mmdebstrap --quiet --mode=root --variant=extract --architectures=arm64 \
     --include="$include" "$suite" "$dir.tmp" "${sources[@]}"
 
-# Absolute symlinks point into the host once the tree is a sysroot: make each
-# relative to the sysroot's own root.
-find "$dir.tmp" -type l -lname '/*' -print0 | while IFS= read -r -d '' link; do
-    target=$(readlink "$link")
-    rel=$(realpath -m --relative-to="$(dirname "$link")" "$dir.tmp$target")
-    ln -sfn "$rel" "$link"
-done
-
-# The update-alternatives links that libblas3/liblapack3's postinst would make.
-multi="$dir.tmp/usr/lib/aarch64-linux-gnu"
-for lib in blas lapack; do
-    for so in "lib$lib.so.3" "lib$lib.so"; do
-        impl=$(ls -d "$multi"/$lib/"$so" "$multi"/openblas-pthread/"$so" 2>/dev/null | head -n1 || true)
-        if [[ -n $impl && ! -e $multi/$so ]]; then
-            ln -sfn "$(realpath -m --relative-to="$multi" "$impl")" "$multi/$so"
-        fi
-    done
-done
+fix_tree "$dir.tmp"
 
 rm -rf "$dir.tmp/var/cache/apt/archives" "$dir.tmp/var/lib/apt/lists"
 rm -rf "$dir"

@@ -61,6 +61,10 @@ void report_accuracy(const char* title, const app::StitchAccuracy& a) {
     std::printf("  %-14s cap tops within 2 mm of GT centre: %5.1f %% (n=%zu, median %.2f mm, p95 %.2f mm)\n", "",
                 100.0 * a.share_caps_within(2.0), a.cap_centre_error_mm.size(), median(a.cap_centre_error_mm),
                 percentile(a.cap_centre_error_mm, 0.95));
+    cv::Point2d mean_offset(0, 0);
+    for (const auto& o : a.cap_centre_offset_mm)
+        mean_offset += o / static_cast<double>(std::max<size_t>(1, a.cap_centre_offset_mm.size()));
+    std::printf("  %-14s mean cap offset (mosaic - truth): x %+.2f mm, y %+.2f mm\n", "", mean_offset.x, mean_offset.y);
     std::printf("  %-14s height within 3 mm: caps %5.1f %% (n=%ld, %.1f %% unknown), casing %5.1f %% (n=%ld, %.1f %% "
                 "unknown)\n",
                 "", 100.0 * a.cap_height_share(), a.cap_pixels, 100.0 * a.cap_pixels_unknown / std::max(1L, a.cap_pixels),

@@ -22,6 +22,7 @@ double StitchAccuracy::share_caps_within(double mm) const { return share_within(
 void StitchAccuracy::add(const StitchAccuracy& o) {
     pair_error_px.insert(pair_error_px.end(), o.pair_error_px.begin(), o.pair_error_px.end());
     cap_centre_error_mm.insert(cap_centre_error_mm.end(), o.cap_centre_error_mm.begin(), o.cap_centre_error_mm.end());
+    cap_centre_offset_mm.insert(cap_centre_offset_mm.end(), o.cap_centre_offset_mm.begin(), o.cap_centre_offset_mm.end());
     cap_pixels += o.cap_pixels;
     cap_pixels_ok += o.cap_pixels_ok;
     casing_pixels += o.casing_pixels;
@@ -84,40 +85,56 @@ StitchAccuracy check_stitch(const sim::BedModel& model, const SimulatedScan& sca
             }
         }
 
-    // Where the mosaic shows each cap's top: the upper part of its dome
-    // (within 30 % of the dome height of the true top), nearest blob to the
-    // true centre. Only caps seen whole from above and inside the raster.
+    // Where the mosaic shows each cap: its true dome (the height profile
+    // within its outline) slid over the mosaic heights within 25 mm, best
+    // squared difference, refined to sub-pixel. The whole shape locates the
+    // top, so a touching neighbour cannot pull it. Only caps seen whole from
+    // above (90 % of their area) and inside the raster count.
     std::vector<long> area(65536, 0);
     for (int r = 0; r < R.height; ++r)
         for (int c = 0; c < R.width; ++c)
             ++area[truth.labels.at<uint16_t>(r, c)];
     const double px_area = R.mm_per_px_x * R.mm_per_px_y;
+    const double s = R.mm_per_px_x;
+    cv::Mat1f heights = mosaic.height_mm.clone();
+    cv::patchNaNs(heights, 0.0); // unknown reads as casing: it never helps a wrong fit
     for (const sim::CapState& cap : scan.state.caps) {
         const double full = 3.14159265358979 * cap.radius_mm() * cap.radius_mm();
         if (area[static_cast<size_t>(cap.id)] * px_area < 0.9 * full)
             continue;
-        const double reach = cap.radius_mm() + 25.0;
-        const int c0 = static_cast<int>(std::floor(R.u_of(cap.x_mm - reach))), c1 = static_cast<int>(std::ceil(R.u_of(cap.x_mm + reach)));
-        const int r0 = static_cast<int>(std::floor(R.v_of(cap.y_mm - reach))), r1 = static_cast<int>(std::ceil(R.v_of(cap.y_mm + reach)));
-        if (c0 < 0 || r0 < 0 || c1 >= R.width || r1 >= R.height)
+        const int half = static_cast<int>(std::ceil(cap.radius_mm() * (1.0 + cap.elongation) / s)) + 1;
+        const int search = static_cast<int>(std::ceil(25.0 / s));
+        const int cc = static_cast<int>(std::lround(R.u_of(cap.x_mm))), rc = static_cast<int>(std::lround(R.v_of(cap.y_mm)));
+        const cv::Rect window(cc - half - search, rc - half - search, 2 * (half + search) + 1, 2 * (half + search) + 1);
+        if (window.x < 0 || window.y < 0 || window.x + window.width > R.width || window.y + window.height > R.height)
             continue;
-        const double threshold = cap.top_mm - 0.3 * (cap.top_mm - cap.edge_mm);
-        cv::Mat1b mask(r1 - r0 + 1, c1 - c0 + 1, uint8_t{0});
-        for (int r = r0; r <= r1; ++r)
-            for (int c = c0; c <= c1; ++c) {
-                const float h = mosaic.height_mm.at<float>(r, c);
-                mask(r - r0, c - c0) = std::isfinite(h) && h >= threshold && h <= cap.top_mm + 6.0 ? 255 : 0;
+        cv::Mat1f templ(2 * half + 1, 2 * half + 1, 0.0f);
+        cv::Mat1f mask(templ.size(), 0.0f);
+        for (int r = 0; r < templ.rows; ++r)
+            for (int c = 0; c < templ.cols; ++c) {
+                const double h = cap.height_at(R.x_of(cc - half + c), R.y_of(rc - half + r));
+                if (h >= 0) {
+                    templ(r, c) = static_cast<float>(h);
+                    mask(r, c) = 1.0f;
+                }
             }
-        cv::Mat labels, stats, centroids;
-        const int n = cv::connectedComponentsWithStats(mask, labels, stats, centroids, 8);
-        double best = 1e9;
-        for (int k = 1; k < n; ++k) {
-            if (stats.at<int>(k, cv::CC_STAT_AREA) < 3)
-                continue;
-            const double x = R.x_of(c0 + centroids.at<double>(k, 0)), y = R.y_of(r0 + centroids.at<double>(k, 1));
-            best = std::min(best, std::hypot(x - cap.x_mm, y - cap.y_mm));
-        }
-        acc.cap_centre_error_mm.push_back(best);
+        cv::Mat1f cost;
+        cv::matchTemplate(heights(window), templ, cost, cv::TM_SQDIFF, mask);
+        cv::Point at;
+        cv::minMaxLoc(cost, nullptr, nullptr, &at, nullptr);
+        auto refine = [](float lo, float mid, float hi) {
+            const float d = lo - 2 * mid + hi;
+            return d > 1e-9f ? std::clamp(0.5f * (lo - hi) / d, -0.5f, 0.5f) : 0.0f;
+        };
+        double dx = at.x - search, dy = at.y - search;
+        if (at.x > 0 && at.x + 1 < cost.cols)
+            dx += refine(cost(at.y, at.x - 1), cost(at.y, at.x), cost(at.y, at.x + 1));
+        if (at.y > 0 && at.y + 1 < cost.rows)
+            dy += refine(cost(at.y - 1, at.x), cost(at.y, at.x), cost(at.y + 1, at.x));
+        // The template is the true dome sampled on the mosaic's own raster:
+        // the shift that best fits it is how far the mosaic moved the cap.
+        acc.cap_centre_error_mm.push_back(std::hypot(dx * s, dy * s));
+        acc.cap_centre_offset_mm.emplace_back(dx * s, dy * s);
     }
     return acc;
 }

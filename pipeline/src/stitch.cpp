@@ -247,6 +247,65 @@ void fill_sampling_gaps(OrthoGrid& grid) {
     }
 }
 
+// Fills holes that lie inside one surface: the known cells in a ring around
+// the hole span under `span_mm`, so the hole is a spot on a cap top (a
+// specular highlight, a textureless patch) or on open casing. A paraboloid
+// h = a + b x + c y + d (x^2 + y^2) fitted to the ring follows a dome's
+// curvature where a flat or lowest-value fill would cut its top off.
+void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, int max_cells, int ring, float span_mm) {
+    cv::Mat1b unknown = height != height; // NaN != NaN
+    cv::Mat labels, stats, centroids;
+    const int n = cv::connectedComponentsWithStats(unknown, labels, stats, centroids, 8, CV_32S);
+    for (int k = 1; k < n; ++k) {
+        if (stats.at<int>(k, cv::CC_STAT_AREA) > max_cells)
+            continue;
+        const int x0 = stats.at<int>(k, cv::CC_STAT_LEFT), y0 = stats.at<int>(k, cv::CC_STAT_TOP);
+        const cv::Rect box = cv::Rect(x0 - ring, y0 - ring, stats.at<int>(k, cv::CC_STAT_WIDTH) + 2 * ring,
+                                      stats.at<int>(k, cv::CC_STAT_HEIGHT) + 2 * ring) &
+                             cv::Rect(0, 0, height.cols, height.rows);
+        const double cx = centroids.at<double>(k, 0), cy = centroids.at<double>(k, 1);
+        // Ring: known cells within `ring` of the hole.
+        cv::Mat1b hole = labels(box) == k;
+        cv::Mat1b grown;
+        cv::dilate(hole, grown, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * ring + 1, 2 * ring + 1)));
+        double ata[4][4] = {}, atb[4] = {};
+        int points = 0;
+        float lo = std::numeric_limits<float>::max(), hi = std::numeric_limits<float>::lowest();
+        for (int r = 0; r < box.height; ++r)
+            for (int c = 0; c < box.width; ++c) {
+                const float h = height(box.y + r, box.x + c);
+                if (!grown(r, c) || std::isnan(h))
+                    continue;
+                lo = std::min(lo, h);
+                hi = std::max(hi, h);
+                const double x = box.x + c - cx, y = box.y + r - cy;
+                const double row[4] = {1.0, x, y, x * x + y * y};
+                for (int i = 0; i < 4; ++i) {
+                    atb[i] += row[i] * h;
+                    for (int j = 0; j < 4; ++j)
+                        ata[i][j] += row[i] * row[j];
+                }
+                ++points;
+            }
+        if (points < 12 || hi - lo > span_mm)
+            continue; // two surfaces meet here: left to the lowest-first fill
+        cv::Mat A(4, 4, CV_64F, ata), b(4, 1, CV_64F, atb), coef;
+        if (!cv::solve(A, b, coef, cv::DECOMP_SVD))
+            continue;
+        const double* q = coef.ptr<double>();
+        for (int r = 0; r < box.height; ++r)
+            for (int c = 0; c < box.width; ++c) {
+                if (!hole(r, c))
+                    continue;
+                const double x = box.x + c - cx, y = box.y + r - cy;
+                const double value = q[0] + q[1] * x + q[2] * y + q[3] * (x * x + y * y);
+                // Never beyond what a dome of the ring's own range could reach.
+                height(box.y + r, box.x + c) = static_cast<float>(std::clamp(value, double(lo) - 2.0, double(hi) + span_mm));
+                filled(box.y + r, box.x + c) = 255;
+            }
+    }
+}
+
 // Fills unknown heights from known neighbours, lowest first (a priority
 // flood): holes beside caps are the casing the cap hid (occlusion) or
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
@@ -517,7 +576,13 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     }
     fill_sampling_gaps(grid);
     const int reach = static_cast<int>(std::floor(cfg.fill_reach_mm / R.mm_per_px_x));
-    m.filled = reach > 0 ? fill_from_lower_neighbours(grid.height, reach) : cv::Mat1b(R.height, R.width, uint8_t{0});
+    if (reach > 0) {
+        cv::Mat1b spot_filled(R.height, R.width, uint8_t{0});
+        fill_single_surface_holes(grid.height, spot_filled, 4 * reach * reach, 3, 6.0f);
+        m.filled = fill_from_lower_neighbours(grid.height, reach) | spot_filled;
+    } else {
+        m.filled = cv::Mat1b(R.height, R.width, uint8_t{0});
+    }
 
     // Colour: sample the owning frame where the surface point projects
     // (bilinear); where no frame measured depth, the nadir-nearest frame at
@@ -631,6 +696,13 @@ Mosaic compose_row_append(std::span<const Frame> frames, const PinholeCamera& ca
 
 } // namespace
 
+// Where a pixel's gray lies between the far side's (0) and the near side's
+// (1) below which its depth is taken for fattening.
+// Measured on the simulator: 0.5 drops many of a cap's own blurred edge
+// pixels (caps shrink and shift by ~1 mm); 0.3 keeps them and still takes
+// the fattened ones out; lower lets fattening back onto the casing.
+constexpr float kFattenedColourShare = 0.3f;
+
 bool is_fattened_depth(const cv::Mat& depth, const cv::Mat1b& gray, int u, int v, int guard, int step) {
     const uint16_t d = depth.at<uint16_t>(v, u);
     static constexpr int dirs[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
@@ -653,8 +725,13 @@ bool is_fattened_depth(const cv::Mat& depth, const cv::Mat1b& gray, int u, int v
             const uint16_t df = depth.at<uint16_t>(fv, fu);
             if (!df || std::abs(int(df) - int(d)) > step)
                 return false; // no clean inside to compare with
-            const int g = gray(v, u);
-            return std::abs(g - gray(qv, qu)) < std::abs(g - gray(fv, fu));
+            // Fattened only if clearly the far side's colour: blur makes the
+            // near surface's own edge pixels a mix of both.
+            const float far = gray(qv, qu), near = gray(fv, fu);
+            const float contrast = near - far;
+            if (std::abs(contrast) < 8.0f)
+                return false; // no colour edge to tell them apart
+            return (gray(v, u) - far) / contrast < kFattenedColourShare;
         }
     }
     return false;

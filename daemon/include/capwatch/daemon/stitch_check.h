@@ -11,7 +11,8 @@ namespace capwatch::app {
 
 struct StitchAccuracy {
     std::vector<double> pair_error_px;        // |measured - true offset|, px at the casing plane
-    std::vector<double> cap_centre_error_mm;  // GT centre to where the mosaic shows the cap's top
+    std::vector<double> cap_centre_error_mm;  // GT centre to where the mosaic shows the cap (its dome's fit)
+    std::vector<cv::Point2d> cap_centre_offset_mm; // the same, signed (mosaic - truth)
     long cap_pixels = 0, cap_pixels_ok = 0;   // cap pixels 2 mm inside the rim, height within 3 mm
     long casing_pixels = 0, casing_pixels_ok = 0;
     long cap_pixels_unknown = 0, casing_pixels_unknown = 0; // no height in the mosaic

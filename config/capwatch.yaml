@@ -43,8 +43,9 @@ bed:
 stitch:
   method: orthographic
   strip_px: 100
-  search_x_mm: 6.0
-  search_y_mm: 8.0
+  search_x_mm: 4.0
+  search_y_mm: 6.0
+  match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
   min_score: 0.5
   mm_per_px: 1.0
   rail_sigma_mm: 0.3

@@ -35,8 +35,9 @@ bed:                       # region of interest, bed mm (rims included)
 stitch:
   method: orthographic     # orthographic | row-append (the paper's)
   strip_px: 100            # template strip height, frame px
-  search_x_mm: 6.0         # match search half-width across the rail
-  search_y_mm: 8.0         # ... and along it
+  search_x_mm: 4.0         # match search half-width across the rail
+  search_y_mm: 6.0         # ... and along it
+  match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
   min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
   mm_per_px: 1.0           # mosaic resolution
   rail_sigma_mm: 0.3       # expected error of a reported rail position

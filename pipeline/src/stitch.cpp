@@ -252,11 +252,9 @@ void fill_sampling_gaps(OrthoGrid& grid) {
 // specular highlight, a textureless patch) or on open casing. A paraboloid
 // h = a + b x + c y + d (x^2 + y^2) fitted to the ring follows a dome's
 // curvature where a flat or lowest-value fill would cut its top off.
-void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, int max_cells, int ring, float span_mm) {
-    cv::Mat1b unknown = height != height; // NaN != NaN
-    cv::Mat labels, stats, centroids;
-    const int n = cv::connectedComponentsWithStats(unknown, labels, stats, centroids, 8, CV_32S);
-    for (int k = 1; k < n; ++k) {
+void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, const cv::Mat& labels, const cv::Mat& stats,
+                               const cv::Mat& centroids, int max_cells, int ring, float span_mm) {
+    for (int k = 1; k < stats.rows; ++k) {
         if (stats.at<int>(k, cv::CC_STAT_AREA) > max_cells)
             continue;
         const int x0 = stats.at<int>(k, cv::CC_STAT_LEFT), y0 = stats.at<int>(k, cv::CC_STAT_TOP);
@@ -311,8 +309,8 @@ void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, int max_cel
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
 // filled only within `reach` cells of a measured one. Returns the mask of
 // cells filled.
-cv::Mat1b fill_from_lower_neighbours(cv::Mat1f& height, int reach) {
-    cv::Mat1b filled(height.size(), uint8_t{0});
+void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, int reach, cv::Mat1b& filled) {
+    // `fillable`: the unknown cells this fill may set.
     const int w = height.cols, h = height.rows;
     struct Seed {
         float value;
@@ -323,8 +321,9 @@ cv::Mat1b fill_from_lower_neighbours(cv::Mat1f& height, int reach) {
     cv::Mat1b seeded(height.size(), uint8_t{0});
     for (int r = 0; r < h; ++r) {
         const float* row = height.ptr<float>(r);
+        const uint8_t* can = fillable.ptr<uint8_t>(r);
         for (int c = 0; c < w; ++c) {
-            if (!std::isnan(row[c]))
+            if (!can[c] || !std::isnan(row[c]))
                 continue;
             for (int dr = -1; dr <= 1; ++dr)
                 for (int dc = -1; dc <= 1; ++dc) {
@@ -352,7 +351,7 @@ cv::Mat1b fill_from_lower_neighbours(cv::Mat1f& height, int reach) {
                 for (int dr = -1; dr <= 1; ++dr)
                     for (int dc = -1; dc <= 1; ++dc) {
                         const int rr = r + dr, cc = c + dc;
-                        if (rr < 0 || cc < 0 || rr >= h || cc >= w || !std::isnan(height(rr, cc)))
+                        if (rr < 0 || cc < 0 || rr >= h || cc >= w || !fillable(rr, cc) || !std::isnan(height(rr, cc)))
                             continue;
                         height(rr, cc) = seed.value;
                         filled(rr, cc) = 255;
@@ -362,6 +361,36 @@ cv::Mat1b fill_from_lower_neighbours(cv::Mat1f& height, int reach) {
             frontier.swap(next);
         }
     }
+}
+
+// Unknown (NaN) cells. (OpenCV's compare does not mark NaN != NaN.)
+cv::Mat1b nan_mask(const cv::Mat1f& m) {
+    cv::Mat1b out(m.size());
+    for (int r = 0; r < m.rows; ++r) {
+        const float* in = m.ptr<float>(r);
+        uint8_t* o = out.ptr<uint8_t>(r);
+        for (int c = 0; c < m.cols; ++c)
+            o[c] = std::isnan(in[c]) ? 255 : 0;
+    }
+    return out;
+}
+
+// Holes are filled (and marked in `filled`): first those inside one surface,
+// then the rest lowest side first, each cell within `reach` of a measured
+// one. Farther than that (the floor hidden behind a bin, the far side of a
+// tall cap at the bed's edge) no frame saw: it stays unknown. (The holes
+// beside touching caps join into one web across the bed, so the size of a
+// hole cannot tell a hole from an unseen region; the distance can.)
+cv::Mat1b fill_holes(cv::Mat1f& height, int reach) {
+    cv::Mat1b filled(height.size(), uint8_t{0});
+    if (reach <= 0)
+        return filled;
+    cv::Mat1b unknown = nan_mask(height);
+    cv::Mat labels, stats, centroids;
+    cv::connectedComponentsWithStats(unknown, labels, stats, centroids, 8, CV_32S);
+    fill_single_surface_holes(height, filled, labels, stats, centroids, 4 * reach * reach, 3, 6.0f);
+    unknown = nan_mask(height);
+    fill_from_lower_neighbours(height, unknown, reach, filled);
     return filled;
 }
 
@@ -402,12 +431,17 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
                             int strip_rows, const Frame& dst, const cv::Mat1b& gray_dst, cv::Point2d cam_dst,
                             const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
                             int& rows_in_bed) {
-    const double s = cam.mm_per_px_y(); // one grid cell ~ one frame pixel at the casing
+    // One grid cell ~ `match_cell_px` frame pixels at the casing: cells
+    // average the pixels that land in them (a low-pass; splatting only
+    // every n-th pixel instead aliases the texture: measured, it costs
+    // accuracy and saves little).
+    const int cell = std::max(1, cfg.match_cell_px);
+    const double s = cam.mm_per_px_y() * cell;
     // Where the strip's pixels land depends on what they see (casing, caps,
     // a rim, the floor behind a bin): splat them into a grid that covers any
     // plausible height, inside the bed region, and keep the rows they fill.
-    const double tx0 = region.x_min_mm + cfg.search_x_mm;
-    const double tx1 = region.x_max_mm - cfg.search_x_mm;
+    const double tx0 = std::max(region.x_min_mm, cam_src.x - cfg.match_half_width_mm) + cfg.search_x_mm;
+    const double tx1 = std::min(region.x_max_mm, cam_src.x + cfg.match_half_width_mm) - cfg.search_x_mm;
     auto bed_y = [&](double v, double h) { return cam_src.y + (v - cam.cy) * (cam.height_mm - h) / cam.fy; };
     const int strip_end = strip_top + strip_rows;
     const double y_lo = std::max(region.y_min_mm, std::min({bed_y(strip_top, cfg.max_height_mm),
@@ -417,7 +451,7 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     PairMatch out;
     out.step_mm = cam_dst - cam_src;
     rows_in_bed = 0;
-    if (y_hi - y_lo < 8 * s) {
+    if (y_hi - y_lo < 8 * cam.mm_per_px_y()) {
         out.match.reason = "the strip sees too little of the bed region";
         return out;
     }
@@ -453,8 +487,8 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
             len = 0;
         }
     }
-    rows_in_bed = best_len;
-    if (best_len < 8) {
+    rows_in_bed = best_len * cell;
+    if (best_len < 8 / cell) {
         out.match.reason = "the strip sees too little of the bed (no depth)";
         return out;
     }
@@ -576,13 +610,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     }
     fill_sampling_gaps(grid);
     const int reach = static_cast<int>(std::floor(cfg.fill_reach_mm / R.mm_per_px_x));
-    if (reach > 0) {
-        cv::Mat1b spot_filled(R.height, R.width, uint8_t{0});
-        fill_single_surface_holes(grid.height, spot_filled, 4 * reach * reach, 3, 6.0f);
-        m.filled = fill_from_lower_neighbours(grid.height, reach) | spot_filled;
-    } else {
-        m.filled = cv::Mat1b(R.height, R.width, uint8_t{0});
-    }
+    m.filled = fill_holes(grid.height, reach);
 
     // Colour: sample the owning frame where the surface point projects
     // (bilinear); where no frame measured depth, the nadir-nearest frame at
@@ -590,6 +618,9 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     m.rgb.create(R.height, R.width, CV_8UC3);
     m.height_mm = grid.height;
     int unknown = 0;
+    const float fx = static_cast<float>(cam.fx), fy = static_cast<float>(cam.fy);
+    const float cx = static_cast<float>(cam.cx), cy = static_cast<float>(cam.cy);
+    const float height_mm = static_cast<float>(cam.height_mm);
     for (int r = 0; r < R.height; ++r) {
         const double y = R.y_of(r);
         size_t nearest = 0;
@@ -597,25 +628,23 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
             if (std::abs(cams[i].y - y) < std::abs(cams[nearest].y - y))
                 nearest = i;
         auto* out = m.rgb.ptr<cv::Vec3b>(r);
+        const float* hrow = grid.height.ptr<float>(r);
+        const uint8_t* orow = grid.owner.ptr<uint8_t>(r);
         for (int c = 0; c < R.width; ++c) {
-            const double x = R.x_of(c);
-            const float h = grid.height(r, c);
-            size_t fi = nearest;
-            double z = cam.height_mm;
-            if (!std::isnan(h) && grid.owner(r, c) != 255) {
-                fi = grid.owner(r, c);
-                z = cam.height_mm - h;
-            } else {
-                ++unknown;
-            }
-            const double u = cam.cx + cam.fx * (x - cams[fi].x) / z;
-            const double v = cam.cy + cam.fy * (y - cams[fi].y) / z;
+            const float h = hrow[c];
+            unknown += std::isnan(h);
+            // Filled cells have no owner: the nadir-nearest frame shows them.
+            const bool owned = !std::isnan(h) && orow[c] != 255;
+            const size_t fi = owned ? orow[c] : nearest;
+            const float inv_z = 1.0f / (owned || !std::isnan(h) ? height_mm - h : height_mm);
+            const float u = cx + fx * static_cast<float>(R.x_of(c) - cams[fi].x) * inv_z;
+            const float v = cy + fy * static_cast<float>(y - cams[fi].y) * inv_z;
             const int u0 = static_cast<int>(std::floor(u)), v0 = static_cast<int>(std::floor(v));
             if (u0 < 0 || v0 < 0 || u0 + 1 >= cam.width || v0 + 1 >= cam.height) {
                 out[c] = {0, 0, 0};
                 continue;
             }
-            const float au = static_cast<float>(u - u0), av = static_cast<float>(v - v0);
+            const float au = u - static_cast<float>(u0), av = v - static_cast<float>(v0);
             const cv::Mat& img = frames[fi].rgb;
             const uint8_t* p0 = img.ptr<uint8_t>(v0) + 3 * u0;
             const uint8_t* p1 = p0 + img.step[0];

@@ -51,7 +51,8 @@ struct BedConfig {
 struct StitchSettings {
     std::string method = "orthographic"; // orthographic | row-append
     int strip_px = 100;
-    double search_x_mm = 6.0, search_y_mm = 8.0;
+    double search_x_mm = 4.0, search_y_mm = 6.0;
+    double match_half_width_mm = 400.0;
     double min_score = 0.5;
     double mm_per_px = 1.0;
     double rail_sigma_mm = 0.3, match_sigma_mm = 0.1;

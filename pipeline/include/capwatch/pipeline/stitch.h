@@ -42,9 +42,16 @@ enum class StitchMethod { Orthographic, RowAppend };
 struct StitchConfig {
     StitchMethod method = StitchMethod::Orthographic;
     int strip_px = 100;            // template strip height in frame pixels (paper: 100)
-    double search_x_mm = 6.0;      // match search half-width across the rail
-    double search_y_mm = 8.0;      // ... and along it, around the rail-predicted offset
+    double search_x_mm = 4.0;      // match search half-width across the rail
+    double search_y_mm = 6.0;      // ... and along it, around the rail-predicted offset
+                                   //   (a GRBL rail errs by tenths of a mm; a lost step
+                                   //   or more ends on the search edge and falls back)
+    double match_half_width_mm = 400.0; // strips are matched over this much bed either side
+                                   //   of the rail (clipped to the bed region)
     double min_score = 0.5;        // TM_CCOEFF_NORMED below this: use the rail's offset
+    int match_cell_px = 1;         // strips are matched on cells of this many frame pixels. 2 is a
+                                   //   quarter of the correlation work but, measured, doubles the
+                                   //   offset error (p99 0.47 -> 0.8 px); the splat costs most anyway
     double mm_per_px = 1.0;        // mosaic resolution (orthographic method)
     double rail_sigma_mm = 0.3;    // expected error of one reported rail position
     double match_sigma_mm = 0.1;   // expected error of one strip match

@@ -87,29 +87,26 @@ struct SplatParams {
 
 
 
-void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, const SplatParams& p,
-           OrthoGrid& grid) {
-    const PinholeCamera& cam = *p.cam;
+// Visits every trusted depth sample of `window` in one frame: visit(u, v,
+// dx, dy, h, gray) with the bed offset (dx, dy) of the surface point from
+// the optical centre and its height h, in mm. Untrusted samples are: no
+// depth, depth outside the plausible heights, foreground fattening, and
+// walls (see below).
+template <class Visit>
+void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, const cv::Rect& window,
+                             const PinholeCamera& cam, const StitchConfig& cfg, Visit&& visit) {
     const double unit = cam.depth_unit_mm;
     const double inv_fx = 1.0 / cam.fx, inv_fy = 1.0 / cam.fy;
-    const double inv_sx = 1.0 / grid.raster.mm_per_px_x, inv_sy = 1.0 / grid.raster.mm_per_px_y;
-    const double min_z = cam.height_mm - p.cfg->max_height_mm;
-    const double max_z = cam.height_mm - p.cfg->min_height_mm;
-    const double wall = p.cfg->wall_footprint;
-    const int guard = p.cfg->edge_guard_px;
-    const int step = static_cast<int>(std::lround(p.cfg->edge_step_mm / unit));
-    const int w = grid.raster.width, h = grid.raster.height;
-
-    // Row-wise nadir distance of each frame centre, looked up per cell row.
-    std::vector<float> row_y(static_cast<size_t>(h));
-    for (int r = 0; r < h; ++r)
-        row_y[static_cast<size_t>(r)] = static_cast<float>(grid.raster.y_of(r));
+    const double min_z = cam.height_mm - cfg.max_height_mm;
+    const double max_z = cam.height_mm - cfg.min_height_mm;
+    const int guard = gray ? cfg.edge_guard_px : 0;
+    const int step = static_cast<int>(std::lround(cfg.edge_step_mm / unit));
 
     // Nearest-farther-pixel prefilter for the edge guard: only pixels with a
     // much farther neighbour within the guard need the colour test.
     cv::Mat far_max;
     cv::Rect far_rect;
-    if (guard > 0 && p.gray && window.area() > 0) {
+    if (guard > 0 && window.area() > 0) {
         far_rect = cv::Rect(window.x - guard - 8, window.y - guard - 8, window.width + 2 * guard + 16,
                             window.height + 2 * guard + 16) &
                    cv::Rect(0, 0, cam.width, cam.height);
@@ -119,15 +116,14 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
     // Per-column and per-row back-projection factors: bed offset from the
     // optical centre = factor * depth value.
     const float unit_f = static_cast<float>(unit);
-    std::vector<float> col_k(static_cast<size_t>(cam.width));
+    thread_local std::vector<float> col_k;
+    col_k.resize(static_cast<size_t>(cam.width));
     for (int u = 0; u < cam.width; ++u)
         col_k[static_cast<size_t>(u)] = static_cast<float>((u - cam.cx) * inv_fx * unit);
-    const float wall_x = static_cast<float>(wall * unit * inv_fx), wall_y = static_cast<float>(wall * unit * inv_fy);
+    const float wall_x = static_cast<float>(cfg.wall_footprint * unit * inv_fx);
+    const float wall_y = static_cast<float>(cfg.wall_footprint * unit * inv_fy);
     const uint16_t d_min = static_cast<uint16_t>(std::clamp(std::ceil(min_z / unit), 1.0, 65535.0));
     const uint16_t d_max = static_cast<uint16_t>(std::clamp(std::floor(max_z / unit), 1.0, 65535.0));
-    const float gx0 = static_cast<float>(grid.raster.x0_mm - p.cam_pos.x);
-    const float gy0 = static_cast<float>(grid.raster.y0_mm - p.cam_pos.y);
-    const float isx = static_cast<float>(inv_sx), isy = static_cast<float>(inv_sy);
     const float height_mm = static_cast<float>(cam.height_mm);
     // Edge rows and columns lack a neighbour for the wall test; they are
     // never inside the bed's view anyway (no stereo match at the border).
@@ -138,7 +134,7 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
         const uint16_t* frow = far_max.empty() ? nullptr : far_max.ptr<uint16_t>(v - far_rect.y) - far_rect.x;
         const uint16_t* dup = frame.depth.ptr<uint16_t>(v - 1);
         const uint16_t* ddn = frame.depth.ptr<uint16_t>(v + 1);
-        const uint8_t* grow = gray.empty() ? nullptr : gray.ptr<uint8_t>(v);
+        const uint8_t* grow = gray ? gray->ptr<uint8_t>(v) : nullptr;
         const float row_k = static_cast<float>((v - cam.cy) * inv_fy * unit);
         const float row_k_up = static_cast<float>((v - 1 - cam.cy) * inv_fy * unit);
         const float row_k_dn = static_cast<float>((v + 1 - cam.cy) * inv_fy * unit);
@@ -151,7 +147,7 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
             // A pixel on the near side of a depth step that looks like the
             // far side (colour) rather than like the near surface's inside
             // is such a pixel; its depth is not its own.
-            if (frow && frow[u] > d + step && is_fattened_depth(frame.depth, *p.gray, u, v, guard, step))
+            if (frow && frow[u] > d + step && is_fattened_depth(frame.depth, *gray, u, v, guard, step))
                 continue;
             // A wall (a cap's side seen obliquely) back-projects many pixels
             // onto a thin line: its bed footprint along the ray's tilt
@@ -164,17 +160,38 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
                 continue;
             if (dup[u] && ddn[u] && (row_k_dn * ddn[u] - row_k_up * dup[u]) * 0.5f < wall_y * df)
                 continue;
+            visit(u, v, col_k[static_cast<size_t>(u)] * df, row_k * df, height_mm - df * unit_f,
+                  grow ? grow[u] : uint8_t{0});
+        }
+    }
+}
 
-            const float gcf = (col_k[static_cast<size_t>(u)] * df - gx0) * isx;
-            const float grf = (row_k * df - gy0) * isy;
+// Back-projects the trusted samples of `window` of one frame into `grid`.
+// `all_cams`, when set, implements "closest to nadir" for the colour owner.
+void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, const SplatParams& p,
+           OrthoGrid& grid) {
+    const PinholeCamera& cam = *p.cam;
+    const int w = grid.raster.width, h = grid.raster.height;
+    // Row-wise bed y of each grid row, for the nadir distance.
+    std::vector<float> row_y(static_cast<size_t>(h));
+    for (int r = 0; r < h; ++r)
+        row_y[static_cast<size_t>(r)] = static_cast<float>(grid.raster.y_of(r));
+    const float gx0 = static_cast<float>(grid.raster.x0_mm - p.cam_pos.x);
+    const float gy0 = static_cast<float>(grid.raster.y0_mm - p.cam_pos.y);
+    const float isx = static_cast<float>(1.0 / grid.raster.mm_per_px_x);
+    const float isy = static_cast<float>(1.0 / grid.raster.mm_per_px_y);
+    const bool want_value = !gray.empty();
+    for_each_trusted_sample(frame, p.gray, window, cam, *p.cfg,
+                            [&](int, int, float dx, float dy, float sample_h, uint8_t gray_value) {
+            const float gcf = (dx - gx0) * isx;
+            const float grf = (dy - gy0) * isy;
             if (!(gcf >= 0.0f && grf >= 0.0f && gcf < static_cast<float>(w) && grf < static_cast<float>(h)))
-                continue;
+                return;
             const int gc = static_cast<int>(gcf), gr = static_cast<int>(grf);
-            const float sample_h = height_mm - df * unit_f;
 
             float& cell_h = grid.height(gr, gc);
             uint8_t& owner = grid.owner(gr, gc);
-            const float value = grow ? grow[u] : 0.0f;
+            const float value = want_value ? static_cast<float>(gray_value) : 0.0f;
             // Every sample is a real surface point, so the samples of one
             // surface from all frames average (their depth noise is
             // independent); a higher surface occludes a lower one. The owner
@@ -198,8 +215,7 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
                 if (nearer)
                     owner = p.frame_index;
             }
-        }
-    }
+        });
 }
 
 // Fills single-cell gaps left by the frame's pixel pitch being coarser than
@@ -255,7 +271,10 @@ void fill_sampling_gaps(OrthoGrid& grid) {
 void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, const cv::Mat& labels, const cv::Mat& stats,
                                const cv::Mat& centroids, int max_cells, int ring, float span_mm) {
     for (int k = 1; k < stats.rows; ++k) {
-        if (stats.at<int>(k, cv::CC_STAT_AREA) > max_cells)
+        // Holes of a cell or three are left to the cheaper fill: a dome is
+        // flat at that scale.
+        const int area = stats.at<int>(k, cv::CC_STAT_AREA);
+        if (area < 4 || area > max_cells)
             continue;
         const int x0 = stats.at<int>(k, cv::CC_STAT_LEFT), y0 = stats.at<int>(k, cv::CC_STAT_TOP);
         const cv::Rect box = cv::Rect(x0 - ring, y0 - ring, stats.at<int>(k, cv::CC_STAT_WIDTH) + 2 * ring,

@@ -62,11 +62,11 @@ TEST_CASE("Default bed: offsets, cap tops and heights against the truth", "[sim]
     CHECK(r.ortho.share_pairs_within(1.0) >= 0.99);
     CHECK(r.ortho.cap_height_share() >= 0.95);
     CHECK(r.ortho.casing_clear_height_share() >= 0.95);
-    // Target: every cap top within 2 mm of its centre. Reached today: the
-    // median and the 95th percentile, not every cap (see README).
+    // Target: every cap top within 2 mm of its centre. Reached today: about
+    // 98 % of caps, median ~0.6 mm, not every cap (see README).
     REQUIRE(r.ortho.cap_centre_error_mm.size() > 300);
-    CHECK(median(r.ortho.cap_centre_error_mm) < 1.0);
-    CHECK(r.ortho.share_caps_within(2.0) >= 0.94);
+    CHECK(median(r.ortho.cap_centre_error_mm) < 0.8);
+    CHECK(r.ortho.share_caps_within(2.0) >= 0.97);
 }
 
 TEST_CASE("The orthographic mosaic removes the row-append mosaic's parallax", "[sim][slow][stitch-accuracy]") {

@@ -82,7 +82,8 @@ struct SplatParams {
     cv::Point2d cam_pos;
     uint8_t frame_index = 0;
     const std::vector<cv::Point2d>* all_cams = nullptr; // for nadir ownership; null: no ownership
-    const cv::Mat1b* gray = nullptr;                    // frame's gray image, for the edge guard
+    const cv::Mat1b* gray = nullptr;                    // frame's gray image
+    bool edge_guard = true;                             // drop fattened depth (see for_each_trusted_sample)
 };
 
 
@@ -93,13 +94,13 @@ struct SplatParams {
 // depth, depth outside the plausible heights, foreground fattening, and
 // walls (see below).
 template <class Visit>
-void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, const cv::Rect& window,
+void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edge_guard, const cv::Rect& window,
                              const PinholeCamera& cam, const StitchConfig& cfg, Visit&& visit) {
     const double unit = cam.depth_unit_mm;
     const double inv_fx = 1.0 / cam.fx, inv_fy = 1.0 / cam.fy;
     const double min_z = cam.height_mm - cfg.max_height_mm;
     const double max_z = cam.height_mm - cfg.min_height_mm;
-    const int guard = gray ? cfg.edge_guard_px : 0;
+    const int guard = gray && edge_guard ? cfg.edge_guard_px : 0;
     const int step = static_cast<int>(std::lround(cfg.edge_step_mm / unit));
 
     // Nearest-farther-pixel prefilter for the edge guard: only pixels with a
@@ -181,7 +182,7 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
     const float isx = static_cast<float>(1.0 / grid.raster.mm_per_px_x);
     const float isy = static_cast<float>(1.0 / grid.raster.mm_per_px_y);
     const bool want_value = !gray.empty();
-    for_each_trusted_sample(frame, p.gray, window, cam, *p.cfg,
+    for_each_trusted_sample(frame, p.gray, p.edge_guard, window, cam, *p.cfg,
                             [&](int, int, float dx, float dy, float sample_h, uint8_t gray_value) {
             const float gcf = (dx - gx0) * isx;
             const float grf = (dy - gy0) * isy;
@@ -489,7 +490,10 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     }
     win.y = r0;
     win.height = r1 - r0;
-    splat(src, gray_src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src}, ga);
+    // The edge guard protects heights; matching compares gray values, and
+    // both frames carry alike fattening, so it is skipped here (measured:
+    // the offsets do not change; the guard's work halves the match time).
+    splat(src, gray_src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src, false}, ga);
     // The longest run of rows at least half filled is the template.
     // (Gaps of the pixel pitch are not filled on matching grids.)
     int best_start = 0, best_len = 0;
@@ -527,7 +531,7 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     splat(dst, gray_dst,
           frame_window(cam, cam_dst, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
                        cfg.min_height_mm, cfg.max_height_mm),
-          SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst}, gb);
+          SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst, false}, gb);
     // Sampling gaps stay holes here: holes take the mean gray value, which
     // adds nothing to the correlation, and filling them costs more than it helps.
 

@@ -329,7 +329,8 @@ void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, const cv::M
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
 // filled only within `reach` cells of a measured one. Returns the mask of
 // cells filled.
-void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, int reach, cv::Mat1b& filled) {
+void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, int reach, cv::Mat1b& filled,
+                                cv::Mat1i& source) {
     // `fillable`: the unknown cells this fill may set.
     const int w = height.cols, h = height.rows;
     struct Seed {
@@ -375,6 +376,7 @@ void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, in
                             continue;
                         height(rr, cc) = seed.value;
                         filled(rr, cc) = 255;
+                        source(rr, cc) = seed.index;
                         next.emplace_back(rr * w + cc, dist + 1);
                     }
             }
@@ -401,8 +403,12 @@ cv::Mat1b nan_mask(const cv::Mat1f& m) {
 // tall cap at the bed's edge) no frame saw: it stays unknown. (The holes
 // beside touching caps join into one web across the bed, so the size of a
 // hole cannot tell a hole from an unseen region; the distance can.)
-cv::Mat1b fill_holes(cv::Mat1f& height, int reach) {
+// `source` gets, for each cell filled lowest-first, the index of the measured
+// cell its height came from (-1 elsewhere): the colour of hidden cells.
+cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
     cv::Mat1b filled(height.size(), uint8_t{0});
+    source.create(height.size());
+    source.setTo(-1);
     if (reach <= 0)
         return filled;
     cv::Mat1b unknown = nan_mask(height);
@@ -410,7 +416,7 @@ cv::Mat1b fill_holes(cv::Mat1f& height, int reach) {
     cv::connectedComponentsWithStats(unknown, labels, stats, centroids, 8, CV_32S);
     fill_single_surface_holes(height, filled, labels, stats, centroids, 4 * reach * reach, 3, 6.0f);
     unknown = nan_mask(height);
-    fill_from_lower_neighbours(height, unknown, reach, filled);
+    fill_from_lower_neighbours(height, unknown, reach, filled, source);
     return filled;
 }
 
@@ -633,50 +639,81 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     }
     fill_sampling_gaps(grid);
     const int reach = static_cast<int>(std::floor(cfg.fill_reach_mm / R.mm_per_px_x));
-    m.filled = fill_holes(grid.height, reach);
+    cv::Mat1i source;
+    m.filled = fill_holes(grid.height, reach, source);
 
-    // Colour: sample the owning frame where the surface point projects
-    // (bilinear); where no frame measured depth, the nadir-nearest frame at
-    // the casing plane gives colour but the height stays unknown.
+    // Colour. A measured cell samples its owner (the nadir-nearest frame
+    // that saw it) where the surface point projects, bilinear. A cell whose
+    // height was filled or is unknown takes the nadir-nearest frame that
+    // sees the point unblocked (its depth there is not much nearer); where
+    // every frame's ray hits something first (the casing behind a tall cap,
+    // away from the rail), it takes the colour of the cell its height was
+    // filled from. Otherwise a ghost of the cap would be painted there.
     m.rgb.create(R.height, R.width, CV_8UC3);
+    m.rgb.setTo(cv::Scalar::all(0));
     m.height_mm = grid.height;
-    int unknown = 0;
     const float fx = static_cast<float>(cam.fx), fy = static_cast<float>(cam.fy);
     const float cx = static_cast<float>(cam.cx), cy = static_cast<float>(cam.cy);
     const float height_mm = static_cast<float>(cam.height_mm);
+    const float unit = static_cast<float>(cam.depth_unit_mm);
+    constexpr float kBlockedMm = 8.0f; // a frame's depth this much nearer: the ray is blocked
+    // Samples frame fi at the surface point above cell (r, c) at height h;
+    // false if the point projects outside the frame, or (when `check`) a
+    // nearer surface blocks the frame's view of it.
+    auto sample = [&](size_t fi, int r, int c, float h, bool check, cv::Vec3b& out) {
+        const float inv_z = 1.0f / (height_mm - h);
+        const float u = cx + fx * static_cast<float>(R.x_of(c) - cams[fi].x) * inv_z;
+        const float v = cy + fy * static_cast<float>(R.y_of(r) - cams[fi].y) * inv_z;
+        const int u0 = static_cast<int>(std::floor(u)), v0 = static_cast<int>(std::floor(v));
+        if (u0 < 0 || v0 < 0 || u0 + 1 >= cam.width || v0 + 1 >= cam.height)
+            return false;
+        if (check) {
+            const uint16_t d = frames[fi].depth.at<uint16_t>(static_cast<int>(v + 0.5f), static_cast<int>(u + 0.5f));
+            if (d && static_cast<float>(d) * unit < height_mm - h - kBlockedMm)
+                return false;
+        }
+        const float au = u - static_cast<float>(u0), av = v - static_cast<float>(v0);
+        const cv::Mat& img = frames[fi].rgb;
+        const uint8_t* p0 = img.ptr<uint8_t>(v0) + 3 * u0;
+        const uint8_t* p1 = p0 + img.step[0];
+        for (int ch = 0; ch < 3; ++ch) {
+            const float top = p0[ch] + au * (p0[ch + 3] - p0[ch]);
+            const float bot = p1[ch] + au * (p1[ch + 3] - p1[ch]);
+            out[ch] = static_cast<uint8_t>(top + av * (bot - top) + 0.5f);
+        }
+        return true;
+    };
+    int unknown = 0;
+    std::vector<std::pair<int, int>> hidden; // cells no frame sees unblocked
+    std::vector<size_t> by_nadir(n);
     for (int r = 0; r < R.height; ++r) {
         const double y = R.y_of(r);
-        size_t nearest = 0;
-        for (size_t i = 1; i < n; ++i)
-            if (std::abs(cams[i].y - y) < std::abs(cams[nearest].y - y))
-                nearest = i;
+        for (size_t i = 0; i < n; ++i)
+            by_nadir[i] = i;
+        std::sort(by_nadir.begin(), by_nadir.end(),
+                  [&](size_t a, size_t b) { return std::abs(cams[a].y - y) < std::abs(cams[b].y - y); });
         auto* out = m.rgb.ptr<cv::Vec3b>(r);
         const float* hrow = grid.height.ptr<float>(r);
         const uint8_t* orow = grid.owner.ptr<uint8_t>(r);
         for (int c = 0; c < R.width; ++c) {
             const float h = hrow[c];
-            unknown += std::isnan(h);
-            // Filled cells have no owner: the nadir-nearest frame shows them.
-            const bool owned = !std::isnan(h) && orow[c] != 255;
-            const size_t fi = owned ? orow[c] : nearest;
-            const float inv_z = 1.0f / (owned || !std::isnan(h) ? height_mm - h : height_mm);
-            const float u = cx + fx * static_cast<float>(R.x_of(c) - cams[fi].x) * inv_z;
-            const float v = cy + fy * static_cast<float>(y - cams[fi].y) * inv_z;
-            const int u0 = static_cast<int>(std::floor(u)), v0 = static_cast<int>(std::floor(v));
-            if (u0 < 0 || v0 < 0 || u0 + 1 >= cam.width || v0 + 1 >= cam.height) {
-                out[c] = {0, 0, 0};
+            if (!std::isnan(h) && orow[c] != 255 && !m.filled.at<uint8_t>(r, c)) {
+                sample(orow[c], r, c, h, false, out[c]);
                 continue;
             }
-            const float au = u - static_cast<float>(u0), av = v - static_cast<float>(v0);
-            const cv::Mat& img = frames[fi].rgb;
-            const uint8_t* p0 = img.ptr<uint8_t>(v0) + 3 * u0;
-            const uint8_t* p1 = p0 + img.step[0];
-            for (int ch = 0; ch < 3; ++ch) {
-                const float top = p0[ch] + au * (p0[ch + 3] - p0[ch]);
-                const float bot = p1[ch] + au * (p1[ch + 3] - p1[ch]);
-                out[c][ch] = static_cast<uint8_t>(top + av * (bot - top) + 0.5f);
-            }
+            unknown += std::isnan(h);
+            const float hh = std::isnan(h) ? 0.0f : h;
+            bool done = false;
+            for (size_t k = 0; k < std::min<size_t>(n, 4) && !done; ++k)
+                done = sample(by_nadir[k], r, c, hh, true, out[c]);
+            if (!done)
+                hidden.emplace_back(r, c);
         }
+    }
+    for (const auto& [r, c] : hidden) {
+        const int from = source(r, c);
+        if (from >= 0)
+            m.rgb.at<cv::Vec3b>(r, c) = m.rgb.at<cv::Vec3b>(from / R.width, from % R.width);
     }
     const double cells = double(R.width) * double(R.height);
     const double unknown_share = cells > 0 ? unknown / cells : 0.0;

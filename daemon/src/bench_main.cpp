@@ -70,8 +70,9 @@ void report_accuracy(const char* title, const app::StitchAccuracy& a) {
                 "", 100.0 * a.cap_height_share(), a.cap_pixels, 100.0 * a.cap_pixels_unknown / std::max(1L, a.cap_pixels),
                 100.0 * a.casing_height_share(), a.casing_pixels,
                 100.0 * a.casing_pixels_unknown / std::max(1L, a.casing_pixels));
-    std::printf("  %-14s casing 2 mm or more outside cap rims: %5.1f %% within 3 mm (n=%ld)\n", "",
-                100.0 * a.casing_clear_height_share(), a.casing_clear_pixels);
+    std::printf("  %-14s casing 2 mm or more outside cap rims: %5.1f %% within 3 mm, %.2f %% shown cap-bright "
+                "(n=%ld)\n",
+                "", 100.0 * a.casing_clear_height_share(), 100.0 * a.casing_bright_share(), a.casing_clear_pixels);
 }
 
 } // namespace

@@ -9,6 +9,11 @@
 
 namespace capwatch::app {
 namespace {
+// Casing is dark peat (gray ~50-90 under the panel), caps cream-white
+// (~170-240): a gray above this on casing is cap colour.
+constexpr int kCapBrightGray = 140;
+constexpr float kDarkPeatAlbedo = 0.35f;
+
 double share_within(const std::vector<double>& v, double limit) {
     if (v.empty())
         return 0.0;
@@ -31,6 +36,8 @@ void StitchAccuracy::add(const StitchAccuracy& o) {
     casing_pixels_unknown += o.casing_pixels_unknown;
     casing_clear_pixels += o.casing_clear_pixels;
     casing_clear_pixels_ok += o.casing_clear_pixels_ok;
+    casing_clear_bright += o.casing_clear_bright;
+    casing_dark_pixels += o.casing_dark_pixels;
 }
 
 StitchAccuracy check_stitch(const sim::BedModel& model, const SimulatedScan& scan, const pipeline::Mosaic& mosaic,
@@ -81,6 +88,14 @@ StitchAccuracy check_stitch(const sim::BedModel& model, const SimulatedScan& sca
                 if (dist(r, c) >= inside_px) {
                     ++acc.casing_clear_pixels;
                     acc.casing_clear_pixels_ok += ok;
+                    // Only where the casing is truly dark peat (lime specks
+                    // are bright for real).
+                    const cv::Vec3f albedo = model.casing_albedo(R.x_of(c), R.y_of(r));
+                    if (albedo[0] + albedo[1] + albedo[2] < 3 * kDarkPeatAlbedo) {
+                        ++acc.casing_dark_pixels;
+                        const cv::Vec3b px = mosaic.rgb.at<cv::Vec3b>(r, c);
+                        acc.casing_clear_bright += (px[0] + px[1] + px[2]) > 3 * kCapBrightGray;
+                    }
                 }
             }
         }

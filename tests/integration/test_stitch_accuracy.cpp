@@ -62,6 +62,11 @@ TEST_CASE("Default bed: offsets, cap tops and heights against the truth", "[sim]
     CHECK(r.ortho.share_pairs_within(1.0) >= 0.99);
     CHECK(r.ortho.cap_height_share() >= 0.95);
     CHECK(r.ortho.casing_clear_height_share() >= 0.95);
+    // Casing hidden behind a cap must not be painted with the cap's colour
+    // (segmentation would find a ghost cap there). Measured: 0.6 % of dark
+    // casing shows cap-bright; 1.8 % when hidden casing took the colour
+    // where the ray met the cap.
+    CHECK(r.ortho.casing_bright_share() < 0.01);
     // Target: every cap top within 2 mm of its centre. Reached today: about
     // 98 % of caps, median ~0.6 mm, not every cap (see README).
     REQUIRE(r.ortho.cap_centre_error_mm.size() > 300);

@@ -19,11 +19,17 @@ struct StitchAccuracy {
     // Casing 2 mm or more outside every cap rim: the band next to a rim is
     // where a one-pixel boundary error flips casing to a cap edge's height.
     long casing_clear_pixels = 0, casing_clear_pixels_ok = 0;
+    // ... of those, how many the mosaic shows as bright as a cap (a ghost of
+    // a cap painted onto the casing it hides).
+    long casing_dark_pixels = 0, casing_clear_bright = 0; // dark-peat casing, and those shown bright
 
     double share_pairs_within(double px) const;
     double share_caps_within(double mm) const;
     double cap_height_share() const { return cap_pixels ? double(cap_pixels_ok) / cap_pixels : 0.0; }
     double casing_height_share() const { return casing_pixels ? double(casing_pixels_ok) / casing_pixels : 0.0; }
+    double casing_bright_share() const {
+        return casing_dark_pixels ? double(casing_clear_bright) / casing_dark_pixels : 0.0;
+    }
     double casing_clear_height_share() const {
         return casing_clear_pixels ? double(casing_clear_pixels_ok) / casing_clear_pixels : 0.0;
     }

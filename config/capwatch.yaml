@@ -48,6 +48,8 @@ stitch:
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
   min_score: 0.5
   mm_per_px: 1.0
+  average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
+                           #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3
   match_sigma_mm: 0.1
 

@@ -39,7 +39,9 @@ stitch:
   search_y_mm: 6.0         # ... and along it
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
   min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
-  mm_per_px: 1.0           # mosaic resolution
+  mm_per_px: 1.0
+  average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
+                           #   depth: 90 averages three frames, ~10 % more stitch time)           # mosaic resolution
   rail_sigma_mm: 0.3       # expected error of a reported rail position
   match_sigma_mm: 0.1      # expected error of one strip match
 

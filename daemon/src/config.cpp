@@ -87,6 +87,7 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.match_half_width_mm = y.number("match_half_width_mm", 20.0, 5000.0, s.match_half_width_mm);
     s.min_score = y.number("min_score", -1.0, 1.0, s.min_score);
     s.mm_per_px = y.number("mm_per_px", 0.1, 20.0, s.mm_per_px);
+    s.average_reach_mm = y.number("average_reach_mm", 0.0, 500.0, s.average_reach_mm);
     s.rail_sigma_mm = y.number("rail_sigma_mm", 0.001, 100.0, s.rail_sigma_mm);
     s.match_sigma_mm = y.number("match_sigma_mm", 0.001, 100.0, s.match_sigma_mm);
     y.reject_unknown_keys();

@@ -28,6 +28,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.match_half_width_mm = s.match_half_width_mm;
     c.min_score = s.min_score;
     c.mm_per_px = s.mm_per_px;
+    c.average_reach_mm = s.average_reach_mm;
     c.rail_sigma_mm = s.rail_sigma_mm;
     c.match_sigma_mm = s.match_sigma_mm;
     return c;

@@ -56,6 +56,7 @@ struct StitchSettings {
     double min_score = 0.5;
     double mm_per_px = 1.0;
     double rail_sigma_mm = 0.3, match_sigma_mm = 0.1;
+    double average_reach_mm = 65.0;
 };
 
 struct SimulatorConfig {

@@ -63,6 +63,8 @@ struct StitchConfig {
     double edge_step_mm = 10.0;    //   far into a farther one: such pixels (this much farther
                                    //   than a neighbour) are not trusted
     double average_reach_mm = 65.0; // heights average the frames whose centre is this near
+                                    //   (at least the neighbours'; 90 averages three frames:
+                                    //   dense bed caps 93.9 -> 94.9 % within 3 mm, +10 % time)
     double fill_reach_mm = 12.0;   // unknown heights beside known ones are filled from the lower
                                    //   neighbours (occlusion and edge holes are the background);
                                    //   0 disables

@@ -71,25 +71,19 @@ cv::Rect frame_window(const PinholeCamera& cam, cv::Point2d cam_pos, double x0, 
     return {c0, r0, std::max(0, c1 - c0), std::max(0, r1 - r0)};
 }
 
-// Back-projects the pixels of `window` of one frame into `grid`.
-//
-// `gray` may be empty (mosaic grids do not need a value). `owner_rank`, when
-// set, implements "closest to nadir": a cell already owned by a frame whose
-// optical centre is nearer to the cell's row keeps its samples.
+// How one frame is splatted into a grid.
 struct SplatParams {
     const PinholeCamera* cam;
     const StitchConfig* cfg;
-    cv::Point2d cam_pos;
+    cv::Point2d cam_pos;                                // where the frame was taken, bed mm
     uint8_t frame_index = 0;
-    const std::vector<cv::Point2d>* all_cams = nullptr; // for nadir ownership; null: no ownership
-    const cv::Mat1b* gray = nullptr;                    // frame's gray image
+    const std::vector<cv::Point2d>* all_cams = nullptr; // set: track the nadir-nearest owner of each cell
+    const cv::Mat1b* gray = nullptr;                    // the frame's gray image: cell values, edge guard
     bool edge_guard = true;                             // drop fattened depth (see for_each_trusted_sample)
 };
 
-
-
-// Visits every trusted depth sample of `window` in one frame: visit(u, v,
-// dx, dy, h, gray) with the bed offset (dx, dy) of the surface point from
+// Visits every trusted depth sample of `window` in one frame: visit(dx, dy,
+// h, gray) with the bed offset (dx, dy) of the surface point from
 // the optical centre and its height h, in mm. Untrusted samples are: no
 // depth, depth outside the plausible heights, foreground fattening, and
 // walls (see below).
@@ -161,16 +155,14 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
                 continue;
             if (dup[u] && ddn[u] && (row_k_dn * ddn[u] - row_k_up * dup[u]) * 0.5f < wall_y * df)
                 continue;
-            visit(u, v, col_k[static_cast<size_t>(u)] * df, row_k * df, height_mm - df * unit_f,
+            visit(col_k[static_cast<size_t>(u)] * df, row_k * df, height_mm - df * unit_f,
                   grow ? grow[u] : uint8_t{0});
         }
     }
 }
 
 // Back-projects the trusted samples of `window` of one frame into `grid`.
-// `all_cams`, when set, implements "closest to nadir" for the colour owner.
-void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, const SplatParams& p,
-           OrthoGrid& grid) {
+void splat(const Frame& frame, const cv::Rect& window, const SplatParams& p, OrthoGrid& grid) {
     const PinholeCamera& cam = *p.cam;
     const int w = grid.raster.width, h = grid.raster.height;
     // Row-wise bed y of each grid row, for the nadir distance.
@@ -181,9 +173,8 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
     const float gy0 = static_cast<float>(grid.raster.y0_mm - p.cam_pos.y);
     const float isx = static_cast<float>(1.0 / grid.raster.mm_per_px_x);
     const float isy = static_cast<float>(1.0 / grid.raster.mm_per_px_y);
-    const bool want_value = !gray.empty();
     for_each_trusted_sample(frame, p.gray, p.edge_guard, window, cam, *p.cfg,
-                            [&](int, int, float dx, float dy, float sample_h, uint8_t gray_value) {
+                            [&](float dx, float dy, float sample_h, uint8_t gray_value) {
             const float gcf = (dx - gx0) * isx;
             const float grf = (dy - gy0) * isy;
             if (!(gcf >= 0.0f && grf >= 0.0f && gcf < static_cast<float>(w) && grf < static_cast<float>(h)))
@@ -192,7 +183,7 @@ void splat(const Frame& frame, const cv::Mat1b& gray, const cv::Rect& window, co
 
             float& cell_h = grid.height(gr, gc);
             uint8_t& owner = grid.owner(gr, gc);
-            const float value = want_value ? static_cast<float>(gray_value) : 0.0f;
+            const float value = gray_value;
             // Every sample is a real surface point, so the samples of one
             // surface from all frames average (their depth noise is
             // independent); a higher surface occludes a lower one. The owner
@@ -499,7 +490,7 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     // The edge guard protects heights; matching compares gray values, and
     // both frames carry alike fattening, so it is skipped here (measured:
     // the offsets do not change; the guard's work halves the match time).
-    splat(src, gray_src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src, false}, ga);
+    splat(src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src, false}, ga);
     // The longest run of rows at least half filled is the template.
     // (Gaps of the pixel pitch are not filled on matching grids.)
     int best_start = 0, best_len = 0;
@@ -534,7 +525,7 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     sr.width = tr.width + 2 * mx;
     sr.height = tr.height + 2 * my;
     OrthoGrid gb(sr);
-    splat(dst, gray_dst,
+    splat(dst,
           frame_window(cam, cam_dst, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
                        cfg.min_height_mm, cfg.max_height_mm),
           SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst, false}, gb);
@@ -621,7 +612,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     const Raster& R = m.raster;
     OrthoGrid grid(R);
     const size_t n = frames.size();
-    const cv::Mat1b no_gray;
+
     for (size_t i = 0; i < n; ++i) {
         // Each frame offers the bed rows within `average_reach_mm` of its
         // centre (at least to its neighbours' centres): their heights
@@ -635,7 +626,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
         const cv::Rect win = frame_window(cam, cams[i], R.x0_mm, R.x0_mm + R.width * R.mm_per_px_x, lo, hi,
                                           cfg.min_height_mm, cfg.max_height_mm);
         SplatParams p{&cam, &cfg, cams[i], static_cast<uint8_t>(i), &cams, &gray[i]};
-        splat(frames[i], no_gray, win, p, grid);
+        splat(frames[i], win, p, grid);
     }
     fill_sampling_gaps(grid);
     const int reach = static_cast<int>(std::floor(cfg.fill_reach_mm / R.mm_per_px_x));
@@ -917,14 +908,18 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
     for (size_t i = 0; i < n; ++i)
         reported[i] = {0.0, frames[i].rail_mm};
 
-    // Gray only where the bed region can appear (any plausible height, the
-    // edge guard's reach beside it): about half the frame.
-    const double z_near = camera.height_mm - config.max_height_mm;
-    const double reach_px = std::max(std::abs(region.x_min_mm), std::abs(region.x_max_mm)) * camera.fx / z_near;
-    const int margin = config.edge_guard_px + 12;
-    const int col0 = std::clamp(static_cast<int>(camera.cx - reach_px) - margin, 0, camera.width);
-    const int col1 = std::clamp(static_cast<int>(camera.cx + reach_px) + margin, col0, camera.width);
-    const cv::Rect band(col0, 0, col1 - col0, camera.height);
+    // The orthographic method needs gray only where the bed region can
+    // appear (any plausible height, the edge guard's reach beside it), about
+    // half the frame; the paper's matches strips the frame's full width.
+    cv::Rect band(0, 0, camera.width, camera.height);
+    if (config.method == StitchMethod::Orthographic) {
+        const double z_near = camera.height_mm - config.max_height_mm;
+        const double reach_px = std::max(std::abs(region.x_min_mm), std::abs(region.x_max_mm)) * camera.fx / z_near;
+        const int margin = config.edge_guard_px + 12;
+        const int col0 = std::clamp(static_cast<int>(camera.cx - reach_px) - margin, 0, camera.width);
+        const int col1 = std::clamp(static_cast<int>(camera.cx + reach_px) + margin, col0, camera.width);
+        band = cv::Rect(col0, 0, col1 - col0, camera.height);
+    }
     std::vector<cv::Mat1b> gray(n);
     for (size_t i = 0; i < n; ++i) {
         gray[i].create(camera.height, camera.width);

@@ -255,66 +255,6 @@ void fill_sampling_gaps(OrthoGrid& grid) {
     }
 }
 
-// Fills holes that lie inside one surface: the known cells in a ring around
-// the hole span under `span_mm`, so the hole is a spot on a cap top (a
-// specular highlight, a textureless patch) or on open casing. A paraboloid
-// h = a + b x + c y + d (x^2 + y^2) fitted to the ring follows a dome's
-// curvature where a flat or lowest-value fill would cut its top off.
-void fill_single_surface_holes(cv::Mat1f& height, cv::Mat1b& filled, const cv::Mat& labels, const cv::Mat& stats,
-                               const cv::Mat& centroids, int max_cells, int ring, float span_mm) {
-    for (int k = 1; k < stats.rows; ++k) {
-        // Holes of a cell or three are left to the cheaper fill: a dome is
-        // flat at that scale.
-        const int area = stats.at<int>(k, cv::CC_STAT_AREA);
-        if (area < 4 || area > max_cells)
-            continue;
-        const int x0 = stats.at<int>(k, cv::CC_STAT_LEFT), y0 = stats.at<int>(k, cv::CC_STAT_TOP);
-        const cv::Rect box = cv::Rect(x0 - ring, y0 - ring, stats.at<int>(k, cv::CC_STAT_WIDTH) + 2 * ring,
-                                      stats.at<int>(k, cv::CC_STAT_HEIGHT) + 2 * ring) &
-                             cv::Rect(0, 0, height.cols, height.rows);
-        const double cx = centroids.at<double>(k, 0), cy = centroids.at<double>(k, 1);
-        // Ring: known cells within `ring` of the hole.
-        cv::Mat1b hole = labels(box) == k;
-        cv::Mat1b grown;
-        cv::dilate(hole, grown, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * ring + 1, 2 * ring + 1)));
-        double ata[4][4] = {}, atb[4] = {};
-        int points = 0;
-        float lo = std::numeric_limits<float>::max(), hi = std::numeric_limits<float>::lowest();
-        for (int r = 0; r < box.height; ++r)
-            for (int c = 0; c < box.width; ++c) {
-                const float h = height(box.y + r, box.x + c);
-                if (!grown(r, c) || std::isnan(h))
-                    continue;
-                lo = std::min(lo, h);
-                hi = std::max(hi, h);
-                const double x = box.x + c - cx, y = box.y + r - cy;
-                const double row[4] = {1.0, x, y, x * x + y * y};
-                for (int i = 0; i < 4; ++i) {
-                    atb[i] += row[i] * h;
-                    for (int j = 0; j < 4; ++j)
-                        ata[i][j] += row[i] * row[j];
-                }
-                ++points;
-            }
-        if (points < 12 || hi - lo > span_mm)
-            continue; // two surfaces meet here: left to the lowest-first fill
-        cv::Mat A(4, 4, CV_64F, ata), b(4, 1, CV_64F, atb), coef;
-        if (!cv::solve(A, b, coef, cv::DECOMP_SVD))
-            continue;
-        const double* q = coef.ptr<double>();
-        for (int r = 0; r < box.height; ++r)
-            for (int c = 0; c < box.width; ++c) {
-                if (!hole(r, c))
-                    continue;
-                const double x = box.x + c - cx, y = box.y + r - cy;
-                const double value = q[0] + q[1] * x + q[2] * y + q[3] * (x * x + y * y);
-                // Never beyond what a dome of the ring's own range could reach.
-                height(box.y + r, box.x + c) = static_cast<float>(std::clamp(value, double(lo) - 2.0, double(hi) + span_mm));
-                filled(box.y + r, box.x + c) = 255;
-            }
-    }
-}
-
 // Fills unknown heights from known neighbours, lowest first (a priority
 // flood): holes beside caps are the casing the cap hid (occlusion) or
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
@@ -388,25 +328,21 @@ cv::Mat1b nan_mask(const cv::Mat1f& m) {
     return out;
 }
 
-// Holes are filled (and marked in `filled`): first those inside one surface,
-// then the rest lowest side first, each cell within `reach` of a measured
-// one. Farther than that (the floor hidden behind a bin, the far side of a
-// tall cap at the bed's edge) no frame saw: it stays unknown. (The holes
-// beside touching caps join into one web across the bed, so the size of a
-// hole cannot tell a hole from an unseen region; the distance can.)
-// `source` gets, for each cell filled lowest-first, the index of the measured
-// cell its height came from (-1 elsewhere): the colour of hidden cells.
+// Holes are filled (and marked in `filled`) lowest side first, each cell
+// within `reach` of a measured one. Farther than that (the floor hidden
+// behind a bin, the far side of a tall cap at the bed's edge) no frame saw:
+// it stays unknown. (The holes beside touching caps join into one web
+// across the bed, so the size of a hole cannot tell a hole from an unseen
+// region; the distance can.) `source` gets, for each filled cell, the index
+// of the measured cell its height came from (-1 elsewhere): the colour of
+// hidden cells.
 cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
     cv::Mat1b filled(height.size(), uint8_t{0});
     source.create(height.size());
     source.setTo(-1);
     if (reach <= 0)
         return filled;
-    cv::Mat1b unknown = nan_mask(height);
-    cv::Mat labels, stats, centroids;
-    cv::connectedComponentsWithStats(unknown, labels, stats, centroids, 8, CV_32S);
-    fill_single_surface_holes(height, filled, labels, stats, centroids, 4 * reach * reach, 3, 6.0f);
-    unknown = nan_mask(height);
+    const cv::Mat1b unknown = nan_mask(height);
     fill_from_lower_neighbours(height, unknown, reach, filled, source);
     return filled;
 }

@@ -97,7 +97,9 @@ int main(int argc, char** argv) {
     std::printf("capwatch-bench: medians of %d runs after one warm-up; OpenCV on one thread\n\n", runs);
     for (const std::string& name : scenarios) {
         config.simulator.scenario = name;
-        config.simulator.seed = 1001; // not a seed the code was tuned on
+        // Seed 1001 was used while tuning the stitcher; figures come from one
+        // that was not.
+        config.simulator.seed = 4242;
         const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
         app::StitchAccuracy ortho_acc, paper_acc;
         std::vector<double> ortho_ms, paper_ms, render_ms;

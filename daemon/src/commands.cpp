@@ -48,7 +48,21 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
         throw std::invalid_argument("--start-time: expected an ISO 8601 UTC time like 2025-03-18T08:00:00Z, got '" +
                                     opt.start_time + "'");
 
-    const sim::BedScenario scenario = scenario_of(config.simulator);
+    sim::BedScenario scenario = scenario_of(config.simulator);
+    if (opt.caps)
+        scenario.flush_caps = *opt.caps;
+    if (opt.cluster_share)
+        scenario.cluster_share = *opt.cluster_share;
+    if (opt.cluster_size)
+        scenario.cluster_mean_size = *opt.cluster_size;
+    if (opt.growth_rate_per_h)
+        scenario.growth_rate_per_h = *opt.growth_rate_per_h;
+    if (opt.depth_noise_scale)
+        scenario.depth_noise_scale = *opt.depth_noise_scale;
+    if (opt.dark_frame_share)
+        scenario.dark_frame_share = *opt.dark_frame_share;
+    if (opt.no_picking)
+        scenario.picking = false;
     const auto t_setup = Clock::now();
     const ScanSimulator simulator(config, scenario);
     const std::string description = "capwatch simulator, scenario " + config.simulator.scenario + ", seed " +

@@ -33,6 +33,18 @@ int main(int argc, char** argv) {
     simulate->add_option("--start-h", sim.start_h, "bed time of the first scan, h into the flush")->check(CLI::Range(0.0, 10000.0));
     simulate->add_option("--start-time", sim.start_time, "wall time of the first scan (UTC)");
     simulate->add_option("--threads", sim.threads, "render threads (0: all cores)")->check(CLI::Range(0, 256));
+    simulate->add_option("--caps", sim.caps, "caps that pin during the flush (0: an all-casing bed)")
+        ->check(CLI::Range(0, 5000));
+    simulate->add_option("--cluster-share", sim.cluster_share, "share of caps that grow in clusters")
+        ->check(CLI::Range(0.0, 1.0));
+    simulate->add_option("--cluster-size", sim.cluster_size, "mean caps per cluster")->check(CLI::Range(2.0, 30.0));
+    simulate->add_option("--growth-rate-per-h", sim.growth_rate_per_h, "logistic growth rate of the diameter")
+        ->check(CLI::Range(0.01, 1.0));
+    simulate->add_option("--depth-noise-scale", sim.depth_noise_scale, "depth noise, 1 = ~1.3 mm at 0.75 m")
+        ->check(CLI::Range(0.0, 20.0));
+    simulate->add_option("--dark-frame-share", sim.dark_frame_share, "share of frames that come out black")
+        ->check(CLI::Range(0.0, 1.0));
+    simulate->add_flag("--no-picking", sim.no_picking, "nobody picks: caps grow to full size");
 
     app::StitchOptions st;
     auto* stitch = cli.add_subcommand("stitch", "stitch one scan of a capture set into a mosaic");

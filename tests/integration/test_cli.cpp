@@ -90,6 +90,27 @@ TEST_CASE("capwatch simulate writes a capture set per the contract", "[cli]") {
     CHECK_THAT(text.str(), Contains("started_at: \"2025-03-18T08:10:00Z\"") && Contains("rail_mm: 960.0"));
 }
 
+TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
+    TempDir dir("knobs");
+    std::ofstream(dir / "small.yaml") << kSmallCamera;
+    const fs::path log = dir / "log.txt";
+    const std::string base = "--config '" + (dir / "small.yaml").string() + "' simulate --scans 1 --start-h 30 ";
+    const Result empty = run_cli(base + "--caps 0 --out '" + (dir / "empty").string() + "'", log);
+    INFO(empty.output);
+    REQUIRE(empty.exit_code == 0);
+    CHECK_THAT(empty.output, Contains("0 caps in the flush"));
+    std::ifstream gt(dir / "empty" / "scans" / "000001" / "gt" / "gt.yaml");
+    std::stringstream text;
+    text << gt.rdbuf();
+    CHECK_THAT(text.str(), Contains("mushrooms: []"));
+    const Result dense = run_cli(base + "--caps 900 --cluster-share 1 --out '" + (dir / "dense").string() + "'", log);
+    REQUIRE(dense.exit_code == 0);
+    CHECK_THAT(dense.output, Contains("scan 000001"));
+    const Result bad = run_cli(base + "--cluster-share 2 --out '" + (dir / "bad").string() + "'", log);
+    CHECK(bad.exit_code != 0);
+    CHECK_FALSE(fs::exists(dir / "bad"));
+}
+
 TEST_CASE("capwatch stitch writes the mosaic, its depth and stitch.json", "[cli]") {
     SimulatedSet s;
     const Result r = s.stitch();

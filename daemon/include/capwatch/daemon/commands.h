@@ -19,6 +19,14 @@ struct SimulateOptions {
     std::optional<double> interval_min;
     std::string start_time = "2025-03-18T08:00:00Z"; // wall time of bed time start_h
     int threads = 0;
+    // Scenario knobs over the preset (unset: the preset's value).
+    std::optional<int> caps;                  // caps that pin during the flush
+    std::optional<double> cluster_share;      // share of caps in clusters, 0..1
+    std::optional<double> cluster_size;       // mean caps per cluster
+    std::optional<double> growth_rate_per_h;  // logistic rate of the diameter
+    std::optional<double> depth_noise_scale;  // 1 = ~1.3 mm at 0.75 m
+    std::optional<double> dark_frame_share;   // frames that come out black
+    bool no_picking = false;
 };
 
 int run_simulate(const Config& config, const SimulateOptions& options);

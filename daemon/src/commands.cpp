@@ -156,6 +156,19 @@ int run_stitch(const Config& base, const StitchOptions& opt) {
     auto& cams = j["camera_mm"] = nlohmann::ordered_json::array();
     for (const auto& c : mosaic.camera_mm)
         cams.push_back({c.x, c.y});
+    // How much of the bed has a measured height, a filled one, or none.
+    long measured = 0, filled = 0, unknown = 0;
+    for (int r = 0; r < mosaic.height_mm.rows; ++r)
+        for (int c = 0; c < mosaic.height_mm.cols; ++c) {
+            if (std::isnan(mosaic.height_mm.at<float>(r, c)))
+                ++unknown;
+            else if (!mosaic.filled.empty() && mosaic.filled.at<uint8_t>(r, c))
+                ++filled;
+            else
+                ++measured;
+        }
+    const double cells = std::max(1.0, double(measured + filled + unknown));
+    j["height_coverage"] = {{"measured", measured / cells}, {"filled", filled / cells}, {"unknown", unknown / cells}};
     j["warnings"] = mosaic.warnings;
     j["timing_ms"] = {{"load", load_ms}, {"stitch", stitch_ms}};
 

@@ -127,6 +127,10 @@ TEST_CASE("capwatch stitch writes the mosaic, its depth and stitch.json", "[cli]
     CHECK(j["format"] == "capwatch-stitch/1");
     CHECK(j["raster"]["mm_per_px_x"].get<double>() == Approx(4.0));
     CHECK(j["raster"]["width"].get<int>() == mosaic.cols);
+    const auto& cov = j["height_coverage"];
+    CHECK(cov["measured"].get<double>() + cov["filled"].get<double>() + cov["unknown"].get<double>() ==
+          Approx(1.0));
+    CHECK(cov["measured"].get<double>() > 0.8);
     REQUIRE(j["pairs"].size() == 16);
     for (const auto& p : j["pairs"]) {
         CHECK(p["offset_px"][1].get<double>() == Approx(13.88).margin(0.5)); // 60 mm at a quarter of 693 px

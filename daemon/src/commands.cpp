@@ -29,18 +29,21 @@ double ms_since(Clock::time_point t0) {
 // frame timestamps of a capture set look like a real scan's.
 constexpr double kSimSecondsPerStop = 2.1;
 
+// A command-line option, when given, overrides the config or preset value.
+template <class T, class U>
+void override_with(T& target, const std::optional<U>& option) {
+    if (option)
+        target = *option;
+}
+
 } // namespace
 
 int run_simulate(const Config& base, const SimulateOptions& opt) {
     Config config = base;
-    if (opt.seed)
-        config.simulator.seed = *opt.seed;
-    if (opt.scenario)
-        config.simulator.scenario = *opt.scenario;
-    if (opt.start_h)
-        config.simulator.start_h = *opt.start_h;
-    if (opt.interval_min)
-        config.schedule.interval_min = *opt.interval_min;
+    override_with(config.simulator.seed, opt.seed);
+    override_with(config.simulator.scenario, opt.scenario);
+    override_with(config.simulator.start_h, opt.start_h);
+    override_with(config.schedule.interval_min, opt.interval_min);
     if (opt.scans < 1)
         throw std::invalid_argument("--scans must be at least 1");
     const auto start_wall = parse_utc(opt.start_time);
@@ -49,18 +52,12 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
                                     opt.start_time + "'");
 
     sim::BedScenario scenario = scenario_of(config.simulator);
-    if (opt.caps)
-        scenario.flush_caps = *opt.caps;
-    if (opt.cluster_share)
-        scenario.cluster_share = *opt.cluster_share;
-    if (opt.cluster_size)
-        scenario.cluster_mean_size = *opt.cluster_size;
-    if (opt.growth_rate_per_h)
-        scenario.growth_rate_per_h = *opt.growth_rate_per_h;
-    if (opt.depth_noise_scale)
-        scenario.depth_noise_scale = *opt.depth_noise_scale;
-    if (opt.dark_frame_share)
-        scenario.dark_frame_share = *opt.dark_frame_share;
+    override_with(scenario.flush_caps, opt.caps);
+    override_with(scenario.cluster_share, opt.cluster_share);
+    override_with(scenario.cluster_mean_size, opt.cluster_size);
+    override_with(scenario.growth_rate_per_h, opt.growth_rate_per_h);
+    override_with(scenario.depth_noise_scale, opt.depth_noise_scale);
+    override_with(scenario.dark_frame_share, opt.dark_frame_share);
     if (opt.no_picking)
         scenario.picking = false;
     const auto t_setup = Clock::now();
@@ -110,8 +107,7 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
 
 int run_stitch(const Config& base, const StitchOptions& opt) {
     Config config = base;
-    if (opt.method)
-        config.stitch.method = *opt.method;
+    override_with(config.stitch.method, opt.method);
     std::string scan_id;
     const storage::CaptureSet set = storage::CaptureSet::open_scan_dir(opt.scan_dir, scan_id);
     const storage::ScanInfo scan = set.read_scan(scan_id);

@@ -53,6 +53,17 @@ stitch:
   rail_sigma_mm: 0.3
   match_sigma_mm: 0.1
 
+segment:
+  method: watershed        # watershed | rd-guidenet (the paper's)
+  max_cap_diameter_mm: 70.0    # largest cap expected
+  min_cap_area_mm2: 40.0   # smaller instances are specks
+  min_cap_edge_mm: 3.0     # a cap's rim stands at least this above the casing
+  cap_colour_share: 0.22   # cap pixels are this share of the casing-to-cap contrast brighter
+  min_dynamic_mm: 1.5      # a height peak this far above its saddle is a cap of its own
+  smooth_sigma_mm: 1.0     # height smoothing before the flood
+  structure_run_mm: 100.0  # level runs this long are bin rims or walls
+  min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap
+
 schedule:
   interval_min: 10.0
 

@@ -39,11 +39,22 @@ stitch:
   search_y_mm: 6.0         # ... and along it
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
   min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
-  mm_per_px: 1.0
+  mm_per_px: 1.0           # mosaic resolution
   average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
-                           #   depth: 90 averages three frames, ~10 % more stitch time)           # mosaic resolution
+                           #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3       # expected error of a reported rail position
   match_sigma_mm: 0.1      # expected error of one strip match
+
+segment:
+  method: watershed        # watershed | rd-guidenet (the paper's)
+  max_cap_diameter_mm: 70.0    # largest cap expected
+  min_cap_area_mm2: 40.0   # smaller instances are specks
+  min_cap_edge_mm: 3.0     # a cap's rim stands at least this above the casing
+  cap_colour_share: 0.22   # cap pixels are this share of the casing-to-cap contrast brighter
+  min_dynamic_mm: 1.5      # a height peak this far above its saddle is a cap of its own
+  smooth_sigma_mm: 1.0     # height smoothing before the flood
+  structure_run_mm: 100.0  # level runs this long are bin rims or walls
+  min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap
 
 simulator:
   scenario: default        # default | dense

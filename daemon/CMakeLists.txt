@@ -4,6 +4,8 @@ add_library(capwatch_app STATIC
   src/config.cpp
   src/convert.cpp
   src/commands.cpp
+  src/evaluate.cpp
+  src/process_scan.cpp
   src/sim_scan.cpp
   src/stitch_check.cpp
   src/time_text.cpp
@@ -20,6 +22,8 @@ target_link_libraries(capwatch_app
 # config/sim.yaml is the embedded default, so `capwatch` runs from any
 # directory without a config file.
 file(READ ${PROJECT_SOURCE_DIR}/config/sim.yaml CAPWATCH_SIM_YAML)
+# Re-run configure when it changes, so the embedded copy is never stale.
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/config/sim.yaml)
 configure_file(src/embedded_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp @ONLY)
 target_sources(capwatch_app PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp)
 

@@ -3,9 +3,11 @@ add_library(capwatch_storage STATIC
   src/yaml_fields.cpp
   src/capture_set.cpp
   src/atomic_dir.cpp
+  src/image_files.cpp
+  src/scan_export.cpp
 )
 target_include_directories(capwatch_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(capwatch_storage
   PUBLIC capwatch::opencv capwatch::yaml
-  PRIVATE capwatch_warnings)
+  PRIVATE nlohmann_json::nlohmann_json capwatch_warnings)
 add_library(capwatch::storage ALIAS capwatch_storage)

@@ -1,15 +1,19 @@
 #include "capwatch/daemon/commands.h"
 
 #include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/process_scan.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/time_text.h"
 #include "capwatch/pipeline/stitch.h"
 #include "capwatch/storage/atomic_dir.h"
 #include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/scan_export.h"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -34,6 +38,30 @@ template <class T, class U>
 void override_with(T& target, const std::optional<U>& option) {
     if (option)
         target = *option;
+}
+
+// A scan folder <set>/scans/<id> gives that scan; a capture set gives all.
+storage::CaptureSet open_input(const fs::path& input, std::vector<std::string>& scan_ids) {
+    std::error_code ec;
+    if (fs::exists(input / "capture.yaml", ec)) {
+        storage::CaptureSet set = storage::CaptureSet::open(input);
+        scan_ids = set.scan_ids();
+        if (scan_ids.empty())
+            throw storage::FormatError((input / "scans").string() + ": the capture set holds no scans");
+        return set;
+    }
+    std::string id;
+    storage::CaptureSet set = storage::CaptureSet::open_scan_dir(input, id);
+    scan_ids = {id};
+    return set;
+}
+
+std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,
+                                              int threads) {
+    std::vector<storage::FrameImages> images(scan.frames.size());
+    parallel_for(static_cast<int>(images.size()), threads,
+                 [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(scan, static_cast<size_t>(i)); });
+    return images;
 }
 
 } // namespace
@@ -113,9 +141,7 @@ int run_stitch(const Config& base, const StitchOptions& opt) {
     const storage::ScanInfo scan = set.read_scan(scan_id);
 
     const auto t_load = Clock::now();
-    std::vector<storage::FrameImages> images(scan.frames.size());
-    parallel_for(static_cast<int>(images.size()), 0,
-                 [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(scan, static_cast<size_t>(i)); });
+    std::vector<storage::FrameImages> images = load_frames(set, scan, 0);
     const double load_ms = ms_since(t_load);
 
     const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);
@@ -182,6 +208,135 @@ int run_stitch(const Config& base, const StitchOptions& opt) {
                 scan_id.c_str(), frames.size(), config.stitch.method.c_str(), mosaic.raster.width,
                 mosaic.raster.height, mosaic.raster.mm_per_px_x, fell_back, mosaic.pairs.size(), load_ms, stitch_ms,
                 opt.out.string().c_str());
+    return 0;
+}
+
+int run_segment(const Config& base, const SegmentOptions& opt) {
+    Config config = base;
+    override_with(config.segment.method, opt.method);
+    std::vector<std::string> scan_ids;
+    const storage::CaptureSet set = open_input(opt.input, scan_ids);
+    const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);
+    const pipeline::BedRegion region = to_pipeline(set.info().bed);
+    for (const std::string& id : scan_ids) {
+        const storage::ScanInfo scan = set.read_scan(id);
+        const auto t_load = Clock::now();
+        std::vector<storage::FrameImages> images = load_frames(set, scan, opt.threads);
+        const double load_ms = ms_since(t_load);
+        const std::vector<pipeline::Frame> frames = to_pipeline_frames(scan, std::move(images));
+        const ProcessedScan processed = process_scan(scan, frames, camera, region, config, load_ms);
+        for (const auto& w : processed.exported.warnings)
+            spdlog::warn("scan {}: {}", id, w);
+        storage::write_scan_export(opt.out, processed.exported);
+        const auto& t = processed.exported.timing_ms;
+        std::printf("scan %s  %3zu caps (%s)  stitch %.0f ms  segment %.1f ms  -> %s\n", id.c_str(),
+                    processed.exported.mushrooms.size(), config.segment.method.c_str(), t[1].second, t[2].second,
+                    (opt.out / id).string().c_str());
+        std::fflush(stdout);
+    }
+    return 0;
+}
+
+namespace {
+
+nlohmann::ordered_json counts_json(const MatchCounts& c) {
+    return {{"tp", c.tp},
+            {"fp", c.fp},
+            {"fn", c.fn},
+            {"precision", c.precision()},
+            {"recall", c.recall()},
+            {"f1", c.f1()}};
+}
+
+double median_abs(std::vector<double> v) {
+    if (v.empty())
+        return 0.0;
+    for (double& e : v)
+        e = std::abs(e);
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+}
+
+double mean_of(const std::vector<double>& v) {
+    double s = 0;
+    for (const double e : v)
+        s += e;
+    return v.empty() ? 0.0 : s / static_cast<double>(v.size());
+}
+
+} // namespace
+
+int run_eval(const Config&, const EvalOptions& opt) {
+    const storage::CaptureSet set = storage::CaptureSet::open(opt.capture_set);
+    const std::vector<std::string> exported = storage::exported_scan_ids(opt.exports);
+    if (exported.empty())
+        throw storage::FormatError(opt.exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
+    EvalSummary summary;
+    for (const std::string& id : exported) {
+        if (!set.has_ground_truth(id))
+            throw storage::FormatError((set.scan_dir(id) / "gt").string() +
+                                       ": no ground truth for exported scan " + id);
+        const storage::GroundTruth truth = set.read_ground_truth(id);
+        const storage::ScanExport prediction = storage::read_scan_export(opt.exports / id);
+        summary.add(score_scan(truth, prediction, opt.ignore_area_mm2));
+    }
+
+    if (opt.json) {
+        nlohmann::ordered_json j;
+        j["format"] = "capwatch-eval/1";
+        j["capture_set"] = opt.capture_set.string();
+        j["exports"] = opt.exports.string();
+        j["scans"] = summary.scans.size();
+        j["ignore_area_mm2"] = opt.ignore_area_mm2;
+        j["gt_caps"] = summary.gt_caps;
+        j["ignored_caps"] = summary.ignored_caps;
+        j["predicted"] = summary.predicted;
+        j["detection_iou50"] = counts_json(summary.at50);
+        j["detection_iou70"] = counts_json(summary.at70);
+        j["pixels"] = counts_json(summary.pixels);
+        j["matched"] = summary.diameter_error_mm.size();
+        j["diameter_mae_mm"] = EvalSummary::mae(summary.diameter_error_mm);
+        j["diameter_bias_mm"] = mean_of(summary.diameter_error_mm);
+        j["height_mae_mm"] = EvalSummary::mae(summary.height_error_mm);
+        j["height_bias_mm"] = mean_of(summary.height_error_mm);
+        j["centroid_mae_mm"] = EvalSummary::mae(summary.centroid_error_mm);
+        j["centroid_median_mm"] = median_abs(summary.centroid_error_mm);
+        auto& per = j["per_scan"] = nlohmann::ordered_json::array();
+        for (const ScanScore& s : summary.scans)
+            per.push_back({{"scan_id", s.scan_id},
+                           {"gt_caps", s.gt_caps},
+                           {"predicted", s.predicted},
+                           {"f1_iou50", s.at50.f1()},
+                           {"f1_iou70", s.at70.f1()},
+                           {"pixel_f1", s.pixels.f1()},
+                           {"missed_ids", s.missed_ids},
+                           {"false_positive_ids", s.false_positive_ids}});
+        std::printf("%s\n", j.dump(2).c_str());
+        return 0;
+    }
+    std::printf("capwatch eval: %zu scan(s) of %s scored against ground truth\n", summary.scans.size(),
+                opt.capture_set.string().c_str());
+    std::printf("  caps in the truth %ld (%ld under %.0f mm2, ignored), instances exported %ld\n\n",
+                summary.gt_caps, summary.ignored_caps, opt.ignore_area_mm2, summary.predicted);
+    std::printf("  %-22s %7s %7s %7s %9s %7s %7s\n", "", "TP", "FP", "FN", "precision", "recall", "F1");
+    auto row = [](const char* name, const MatchCounts& c) {
+        std::printf("  %-22s %7ld %7ld %7ld %9.4f %7.4f %7.4f\n", name, c.tp, c.fp, c.fn, c.precision(), c.recall(),
+                    c.f1());
+    };
+    row("detection, IoU >= 0.5", summary.at50);
+    row("detection, IoU >= 0.7", summary.at70);
+    row("pixels (bed region)", summary.pixels);
+    std::printf("\n  matched caps (IoU >= 0.5): %zu\n", summary.diameter_error_mm.size());
+    std::printf("  %-22s MAE %6.2f mm  (truth - export: mean %+.2f mm)\n", "cap diameter",
+                EvalSummary::mae(summary.diameter_error_mm), mean_of(summary.diameter_error_mm));
+    std::printf("  %-22s MAE %6.2f mm  (mean %+.2f mm)\n", "cap height", EvalSummary::mae(summary.height_error_mm),
+                mean_of(summary.height_error_mm));
+    std::printf("  %-22s MAE %6.2f mm  (median %.2f mm)\n", "cap centre", EvalSummary::mae(summary.centroid_error_mm),
+                median_abs(summary.centroid_error_mm));
+    std::printf("\n  %-8s %6s %6s %8s %8s %8s\n", "scan", "truth", "found", "F1@0.5", "F1@0.7", "pixel F1");
+    for (const ScanScore& s : summary.scans)
+        std::printf("  %-8s %6ld %6ld %8.4f %8.4f %8.4f\n", s.scan_id.c_str(), s.gt_caps - s.ignored_caps, s.predicted,
+                    s.at50.f1(), s.at70.f1(), s.pixels.f1());
     return 0;
 }
 

@@ -94,6 +94,21 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     return s;
 }
 
+SegmentSettings parse_segment(const YamlMap& y) {
+    SegmentSettings s;
+    s.method = y.choice("method", {"watershed", "rd-guidenet"}, s.method);
+    s.max_cap_diameter_mm = y.number("max_cap_diameter_mm", 5.0, 500.0, s.max_cap_diameter_mm);
+    s.min_cap_area_mm2 = y.number("min_cap_area_mm2", 0.0, 10000.0, s.min_cap_area_mm2);
+    s.min_cap_edge_mm = y.number("min_cap_edge_mm", 0.0, 100.0, s.min_cap_edge_mm);
+    s.cap_colour_share = y.number("cap_colour_share", 0.0, 1.0, s.cap_colour_share);
+    s.min_dynamic_mm = y.number("min_dynamic_mm", 0.0, 100.0, s.min_dynamic_mm);
+    s.smooth_sigma_mm = y.number("smooth_sigma_mm", 0.1, 20.0, s.smooth_sigma_mm);
+    s.structure_run_mm = y.number("structure_run_mm", 10.0, 10000.0, s.structure_run_mm);
+    s.min_marker_separation_mm = y.number("min_marker_separation_mm", 0.0, 500.0, s.min_marker_separation_mm);
+    y.reject_unknown_keys();
+    return s;
+}
+
 SimulatorConfig parse_simulator(const YamlMap& y) {
     SimulatorConfig s;
     s.scenario = y.choice("scenario", {"default", "dense"}, s.scenario);
@@ -119,6 +134,8 @@ Config parse_config(const std::string& text, const std::string& source_name) {
         c.bed = parse_bed(*m);
     if (auto m = root.optional_map("stitch"))
         c.stitch = parse_stitch(*m, c.camera);
+    if (auto m = root.optional_map("segment"))
+        c.segment = parse_segment(*m);
     if (auto m = root.optional_map("simulator"))
         c.simulator = parse_simulator(*m);
     if (auto m = root.optional_map("schedule")) {

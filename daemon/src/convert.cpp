@@ -34,6 +34,20 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     return c;
 }
 
+pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
+    pipeline::SegmentConfig c;
+    c.method = s.method == "rd-guidenet" ? pipeline::SegmentMethod::RdGuideNet : pipeline::SegmentMethod::Watershed;
+    c.max_cap_diameter_mm = s.max_cap_diameter_mm;
+    c.min_cap_area_mm2 = s.min_cap_area_mm2;
+    c.min_cap_edge_mm = s.min_cap_edge_mm;
+    c.cap_colour_share = s.cap_colour_share;
+    c.min_dynamic_mm = s.min_dynamic_mm;
+    c.smooth_sigma_mm = s.smooth_sigma_mm;
+    c.structure_run_mm = s.structure_run_mm;
+    c.min_marker_separation_mm = s.min_marker_separation_mm;
+    return c;
+}
+
 storage::RasterInfo to_storage(const pipeline::Raster& r) { return {r.x0_mm, r.y0_mm, r.mm_per_px_x, r.mm_per_px_y}; }
 
 storage::CaptureInfo capture_info(const Config& config, const std::string& description) {

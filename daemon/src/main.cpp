@@ -53,6 +53,23 @@ int main(int argc, char** argv) {
     stitch->add_option("--method", st.method, "override stitch.method")
         ->check(CLI::IsMember({"orthographic", "row-append"}));
 
+    app::SegmentOptions sg;
+    auto* segment = cli.add_subcommand("segment", "stitch and segment scans, writing scan exports");
+    segment->add_option("INPUT", sg.input, "a scan folder <set>/scans/<scan_id>, or a capture set (every scan)")
+        ->required();
+    segment->add_option("--out", sg.out, "export folder: <out>/<scan_id>/{labels.png,scan.json,...}")->required();
+    segment->add_option("--method", sg.method, "override segment.method")
+        ->check(CLI::IsMember({"watershed", "rd-guidenet"}));
+    segment->add_option("--threads", sg.threads, "frame decoding threads (0: all cores)")->check(CLI::Range(0, 256));
+
+    app::EvalOptions ev;
+    auto* eval = cli.add_subcommand("eval", "score scan exports against a capture set's ground truth");
+    eval->add_option("CAPTURE_SET", ev.capture_set, "capture set with ground truth")->required();
+    eval->add_option("EXPORT_DIR", ev.exports, "folder of scan exports (<scan_id>/scan.json)")->required();
+    eval->add_flag("--json", ev.json, "print one JSON object instead of the table");
+    eval->add_option("--ignore-area-mm2", ev.ignore_area_mm2, "caps with less visible area are not counted")
+        ->check(CLI::Range(0.0, 1e6));
+
     CLI11_PARSE(cli, argc, argv);
 
     auto logger = spdlog::stderr_color_mt("capwatch");
@@ -66,6 +83,10 @@ int main(int argc, char** argv) {
             return app::run_simulate(config, sim);
         if (*stitch)
             return app::run_stitch(config, st);
+        if (*segment)
+            return app::run_segment(config, sg);
+        if (*eval)
+            return app::run_eval(config, ev);
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

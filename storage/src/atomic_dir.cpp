@@ -100,4 +100,24 @@ void StagedDir::commit() {
     m_committed = true;
 }
 
+void StagedDir::commit_replacing() {
+    std::error_code ec;
+    if (!fs::exists(m_final, ec)) {
+        commit();
+        return;
+    }
+    const fs::path old = m_staging.string() + ".old";
+    fs::rename(m_final, old, ec);
+    if (ec)
+        throw IoError(m_final.string() + ": cannot move the previous version aside: " + ec.message());
+    fs::rename(m_staging, m_final, ec);
+    if (ec) {
+        std::error_code back;
+        fs::rename(old, m_final, back); // put the previous version back
+        throw IoError(m_final.string() + ": cannot move " + m_staging.string() + " into place: " + ec.message());
+    }
+    m_committed = true;
+    fs::remove_all(old, ec);
+}
+
 } // namespace capwatch::storage

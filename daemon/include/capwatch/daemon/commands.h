@@ -39,4 +39,22 @@ struct StitchOptions {
 
 int run_stitch(const Config& config, const StitchOptions& options);
 
+struct SegmentOptions {
+    std::filesystem::path input;           // a scan folder, or a capture set (every scan)
+    std::filesystem::path out;             // export root: <out>/<scan_id>/
+    std::optional<std::string> method;     // overrides segment.method
+    int threads = 0;                       // frame decoding threads (0: all cores)
+};
+
+int run_segment(const Config& config, const SegmentOptions& options);
+
+struct EvalOptions {
+    std::filesystem::path capture_set;
+    std::filesystem::path exports;
+    bool json = false;
+    double ignore_area_mm2 = 80.0;
+};
+
+int run_eval(const Config& config, const EvalOptions& options);
+
 } // namespace capwatch::app

@@ -59,6 +59,18 @@ struct StitchSettings {
     double average_reach_mm = 65.0;
 };
 
+struct SegmentSettings {
+    std::string method = "watershed";   // watershed | rd-guidenet (the paper's)
+    double max_cap_diameter_mm = 70.0;
+    double min_cap_area_mm2 = 40.0;
+    double min_cap_edge_mm = 3.0;
+    double cap_colour_share = 0.22;
+    double min_dynamic_mm = 1.5;
+    double smooth_sigma_mm = 1.0;
+    double structure_run_mm = 100.0;
+    double min_marker_separation_mm = 19.5; // rd-guidenet
+};
+
 struct SimulatorConfig {
     std::string scenario = "default";
     long long seed = 1;
@@ -80,6 +92,7 @@ struct Config {
     LightConfig light;
     BedConfig bed;
     StitchSettings stitch;
+    SegmentSettings segment;
     SimulatorConfig simulator;
     ScheduleConfig schedule;
     StorageConfig storage;

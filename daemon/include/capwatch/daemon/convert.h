@@ -3,6 +3,7 @@
 // include each other; only the daemon knows them all.
 
 #include "capwatch/daemon/config.h"
+#include "capwatch/pipeline/segment.h"
 #include "capwatch/pipeline/stitch.h"
 #include "capwatch/sim/bed_model.h"
 #include "capwatch/sim/renderer.h"
@@ -15,6 +16,7 @@ namespace capwatch::app {
 pipeline::PinholeCamera to_pipeline(const storage::CameraInfo& camera);
 pipeline::BedRegion to_pipeline(const storage::BedInfo& bed);
 pipeline::StitchConfig to_pipeline(const StitchSettings& settings);
+pipeline::SegmentConfig to_pipeline(const SegmentSettings& settings);
 storage::RasterInfo to_storage(const pipeline::Raster& raster);
 
 storage::CaptureInfo capture_info(const Config& config, const std::string& description);

@@ -46,6 +46,9 @@ public:
 
     const std::filesystem::path& path() const { return m_staging; }
     void commit(); // throws IoError if the final folder exists or the rename fails
+    // Replaces an existing final folder: the old one is moved aside, the new
+    // one renamed in, then the old one removed (a reader sees old or new).
+    void commit_replacing();
 
 private:
     std::filesystem::path m_final;

@@ -1,0 +1,67 @@
+#pragma once
+// Scoring scan exports against ground truth (`capwatch eval`).
+//
+// Predicted labels are resampled onto the ground-truth raster through both
+// rasters (nearest pixel centre), so an export at any resolution is scored
+// on the truth's grid. Instances are matched one-to-one by mask IoU, greedily
+// from the highest IoU (at a threshold of 0.5 or more a match is unique
+// anyway). Caps whose visible area is under `ignore_area_mm2` are neither
+// misses nor, when something is found on them, false positives.
+
+#include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/scan_export.h"
+
+#include <opencv2/core.hpp>
+
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace capwatch::app {
+
+struct MatchCounts {
+    long tp = 0, fp = 0, fn = 0;
+    double precision() const { return tp + fp ? double(tp) / double(tp + fp) : 1.0; }
+    double recall() const { return tp + fn ? double(tp) / double(tp + fn) : 1.0; }
+    double f1() const {
+        const double p = precision(), r = recall();
+        return p + r > 0 ? 2 * p * r / (p + r) : 0.0;
+    }
+    void add(const MatchCounts& o) {
+        tp += o.tp;
+        fp += o.fp;
+        fn += o.fn;
+    }
+};
+
+struct ScanScore {
+    std::string scan_id;
+    long gt_caps = 0;        // caps visible in the truth
+    long ignored_caps = 0;   // of those, under the visible-area floor
+    long predicted = 0;      // instances in the export
+    MatchCounts at50, at70;  // detection at IoU >= 0.5 and >= 0.7
+    MatchCounts pixels;      // cap pixels over the bed region (the paper's Sec. 2.5.2)
+    // Matched caps at IoU >= 0.5, truth minus prediction.
+    std::vector<double> diameter_error_mm, height_error_mm, centroid_error_mm;
+    std::vector<std::pair<int, int>> matches; // (truth id, export id) at IoU >= 0.5
+    std::vector<int> false_positive_ids;      // export ids matched to nothing at 0.5
+    std::vector<int> missed_ids;              // truth ids not found at 0.5
+};
+
+// `labels` of the export resampled onto the truth's raster (CV_16U, truth size).
+cv::Mat resample_labels(const cv::Mat& labels, const storage::RasterInfo& from, const storage::RasterInfo& to,
+                        cv::Size to_size);
+
+ScanScore score_scan(const storage::GroundTruth& truth, const storage::ScanExport& prediction,
+                     double ignore_area_mm2 = 80.0);
+
+struct EvalSummary {
+    std::vector<ScanScore> scans;
+    MatchCounts at50, at70, pixels;
+    long gt_caps = 0, ignored_caps = 0, predicted = 0;
+    std::vector<double> diameter_error_mm, height_error_mm, centroid_error_mm;
+    void add(ScanScore score);
+    static double mae(const std::vector<double>& errors);
+};
+
+} // namespace capwatch::app

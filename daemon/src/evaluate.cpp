@@ -1,0 +1,183 @@
+#include "capwatch/daemon/evaluate.h"
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <unordered_map>
+
+namespace capwatch::app {
+
+cv::Mat resample_labels(const cv::Mat& labels, const storage::RasterInfo& from, const storage::RasterInfo& to,
+                        cv::Size to_size) {
+    cv::Mat1w out = cv::Mat1w::zeros(to_size);
+    if (labels.empty())
+        return out;
+    const cv::Mat1w in = labels;
+    // Column and row lookups: the rasters are axis-aligned.
+    std::vector<int> col(static_cast<size_t>(to_size.width)), row(static_cast<size_t>(to_size.height));
+    for (int u = 0; u < to_size.width; ++u) {
+        const double x = to.x0_mm + (u + 0.5) * to.mm_per_px_x;
+        col[static_cast<size_t>(u)] = static_cast<int>(std::floor((x - from.x0_mm) / from.mm_per_px_x));
+    }
+    for (int v = 0; v < to_size.height; ++v) {
+        const double y = to.y0_mm + (v + 0.5) * to.mm_per_px_y;
+        row[static_cast<size_t>(v)] = static_cast<int>(std::floor((y - from.y0_mm) / from.mm_per_px_y));
+    }
+    for (int v = 0; v < to_size.height; ++v) {
+        const int r = row[static_cast<size_t>(v)];
+        if (r < 0 || r >= in.rows)
+            continue;
+        for (int u = 0; u < to_size.width; ++u) {
+            const int c = col[static_cast<size_t>(u)];
+            if (c >= 0 && c < in.cols)
+                out(v, u) = in(r, c);
+        }
+    }
+    return out;
+}
+
+namespace {
+
+struct Pair {
+    int gt, pred;
+    long inter;
+    double iou;
+};
+
+// One-to-one matches at `threshold`, highest IoU first.
+std::vector<Pair> match_at(const std::vector<Pair>& pairs, double threshold) {
+    std::vector<Pair> sorted;
+    for (const Pair& p : pairs)
+        if (p.iou >= threshold)
+            sorted.push_back(p);
+    std::sort(sorted.begin(), sorted.end(), [](const Pair& a, const Pair& b) { return a.iou > b.iou; });
+    std::vector<Pair> out;
+    std::unordered_map<int, bool> gt_used, pred_used;
+    for (const Pair& p : sorted) {
+        if (gt_used[p.gt] || pred_used[p.pred])
+            continue;
+        gt_used[p.gt] = pred_used[p.pred] = true;
+        out.push_back(p);
+    }
+    return out;
+}
+
+} // namespace
+
+ScanScore score_scan(const storage::GroundTruth& truth, const storage::ScanExport& prediction,
+                     double ignore_area_mm2) {
+    ScanScore s;
+    s.scan_id = prediction.scan_id;
+    const cv::Mat1w gt = truth.labels;
+    const cv::Mat1w pred = resample_labels(prediction.labels, prediction.raster, truth.raster, gt.size());
+    const double px_mm2 = truth.raster.mm_per_px_x * truth.raster.mm_per_px_y;
+
+    std::unordered_map<int, long> gt_area, pred_area;
+    std::unordered_map<uint32_t, long> inter;
+    for (int v = 0; v < gt.rows; ++v)
+        for (int u = 0; u < gt.cols; ++u) {
+            const int g = gt(v, u), p = pred(v, u);
+            if (g)
+                ++gt_area[g];
+            if (p)
+                ++pred_area[p];
+            if (g && p)
+                ++inter[uint32_t(g) << 16 | uint32_t(p)];
+            s.pixels.tp += g && p;
+            s.pixels.fp += !g && p;
+            s.pixels.fn += g && !p;
+        }
+    auto ignored = [&](int g) { return gt_area[g] * px_mm2 < ignore_area_mm2; };
+    s.gt_caps = static_cast<long>(gt_area.size());
+    for (const auto& [g, a] : gt_area)
+        s.ignored_caps += ignored(g);
+    s.predicted = static_cast<long>(pred_area.size());
+
+    std::vector<Pair> pairs;
+    // The truth cap each prediction overlaps most, for the ignore rule.
+    std::unordered_map<int, std::pair<int, long>> best_gt_of_pred;
+    for (const auto& [key, n] : inter) {
+        const int g = static_cast<int>(key >> 16), p = static_cast<int>(key & 0xffff);
+        pairs.push_back({g, p, n, double(n) / double(gt_area[g] + pred_area[p] - n)});
+        auto& best = best_gt_of_pred[p];
+        if (n > best.second)
+            best = {g, n};
+    }
+    std::map<int, const storage::ExportMushroom*> pred_by_id;
+    for (const auto& m : prediction.mushrooms)
+        pred_by_id[m.id] = &m;
+    std::map<int, const storage::GtMushroom*> gt_by_id;
+    for (const auto& m : truth.mushrooms)
+        gt_by_id[m.id] = &m;
+
+    for (const double threshold : {0.5, 0.7}) {
+        MatchCounts& c = threshold == 0.5 ? s.at50 : s.at70;
+        const std::vector<Pair> matches = match_at(pairs, threshold);
+        std::unordered_map<int, bool> gt_matched, pred_matched;
+        for (const Pair& m : matches) {
+            gt_matched[m.gt] = pred_matched[m.pred] = true;
+            if (ignored(m.gt))
+                continue; // found on a cap too small to count: neither hit nor false alarm
+            ++c.tp;
+            if (threshold == 0.5) {
+                s.matches.emplace_back(m.gt, m.pred);
+                const auto gi = gt_by_id.find(m.gt);
+                const auto pi = pred_by_id.find(m.pred);
+                if (gi != gt_by_id.end() && pi != pred_by_id.end()) {
+                    const auto& g = *gi->second;
+                    const auto& p = *pi->second;
+                    s.diameter_error_mm.push_back(g.cap_diameter_mm - p.cap_diameter_mm);
+                    s.height_error_mm.push_back(g.cap_height_mm - p.cap_height_mm);
+                    s.centroid_error_mm.push_back(std::hypot(g.x_mm - p.x_mm, g.y_mm - p.y_mm));
+                }
+            }
+        }
+        for (const auto& [g, a] : gt_area)
+            if (!gt_matched[g] && !ignored(g)) {
+                ++c.fn;
+                if (threshold == 0.5)
+                    s.missed_ids.push_back(g);
+            }
+        for (const auto& [p, a] : pred_area) {
+            if (pred_matched[p])
+                continue;
+            // Mostly on a cap under the area floor: not a false positive.
+            const auto it = best_gt_of_pred.find(p);
+            if (it != best_gt_of_pred.end() && ignored(it->second.first) && 2 * it->second.second >= a)
+                continue;
+            ++c.fp;
+            if (threshold == 0.5)
+                s.false_positive_ids.push_back(p);
+        }
+    }
+    std::sort(s.missed_ids.begin(), s.missed_ids.end());
+    std::sort(s.false_positive_ids.begin(), s.false_positive_ids.end());
+    return s;
+}
+
+void EvalSummary::add(ScanScore score) {
+    at50.add(score.at50);
+    at70.add(score.at70);
+    pixels.add(score.pixels);
+    gt_caps += score.gt_caps;
+    ignored_caps += score.ignored_caps;
+    predicted += score.predicted;
+    auto append = [](std::vector<double>& to, const std::vector<double>& from) {
+        to.insert(to.end(), from.begin(), from.end());
+    };
+    append(diameter_error_mm, score.diameter_error_mm);
+    append(height_error_mm, score.height_error_mm);
+    append(centroid_error_mm, score.centroid_error_mm);
+    scans.push_back(std::move(score));
+}
+
+double EvalSummary::mae(const std::vector<double>& errors) {
+    if (errors.empty())
+        return 0.0;
+    double sum = 0;
+    for (const double e : errors)
+        sum += std::abs(e);
+    return sum / static_cast<double>(errors.size());
+}
+
+} // namespace capwatch::app

@@ -1,0 +1,64 @@
+#include "capwatch/daemon/process_scan.h"
+
+#include "capwatch/daemon/convert.h"
+#include "capwatch/pipeline/overlay.h"
+
+#include <chrono>
+
+namespace capwatch::app {
+using Clock = std::chrono::steady_clock;
+
+namespace {
+double ms_since(Clock::time_point t0) {
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+} // namespace
+
+storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id) {
+    storage::ExportMushroom m;
+    m.id = id;
+    m.x_mm = cap.x_mm;
+    m.y_mm = cap.y_mm;
+    m.cap_diameter_mm = cap.diameter_mm;
+    m.cap_height_mm = cap.height_mm;
+    m.area_mm2 = cap.area_mm2;
+    m.state = "growing";
+    m.visible_diameter_mm = cap.visible_diameter_mm;
+    m.feret_mm = cap.feret_mm;
+    m.circularity = cap.circularity;
+    m.flatness = cap.flatness;
+    m.hidden_share = cap.hidden_share;
+    return m;
+}
+
+ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipeline::Frame>& frames,
+                           const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
+                           const Config& config, double load_ms) {
+    ProcessedScan out;
+    const auto t_stitch = Clock::now();
+    out.mosaic = pipeline::stitch(frames, camera, region, to_pipeline(config.stitch));
+    const double stitch_ms = ms_since(t_stitch);
+
+    const auto t_segment = Clock::now();
+    out.segmentation = pipeline::segment(out.mosaic.rgb, out.mosaic.height_mm, out.mosaic.raster,
+                                         to_pipeline(config.segment));
+    const double segment_ms = ms_since(t_segment);
+
+    storage::ScanExport& e = out.exported;
+    e.scan_id = scan.scan_id;
+    e.started_at = scan.started_at;
+    e.raster = to_storage(out.mosaic.raster);
+    for (const auto& cap : out.segmentation.caps)
+        e.mushrooms.push_back(to_export(cap, cap.label));
+    out.segmentation.labels.convertTo(e.labels, CV_16U);
+    e.mosaic = out.mosaic.rgb;
+    e.overlay = pipeline::draw_overlay(out.mosaic.rgb, out.segmentation.labels);
+    e.timing_ms = {{"load", load_ms}, {"stitch", stitch_ms}, {"segment", segment_ms}, {"track", 0.0}};
+    for (const auto& w : out.mosaic.warnings)
+        e.warnings.push_back("stitch: " + w);
+    for (const auto& w : out.segmentation.warnings)
+        e.warnings.push_back("segment: " + w);
+    return out;
+}
+
+} // namespace capwatch::app

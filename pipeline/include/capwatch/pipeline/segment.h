@@ -1,0 +1,194 @@
+#pragma once
+// Segmenting mushroom caps in a bed mosaic, and measuring them.
+//
+// Two methods, chosen by SegmentConfig::method:
+//
+//  * RdGuideNet, the paper's depth-guided geometric method (Section 2.3):
+//    Otsu foreground and background depth homogenisation (Sec. 2.3.1),
+//    markers at depth peaks (Sec. 2.3.2), a radial depth-gradient boundary
+//    search around each marker (Eq. 5, Fig. 7), three refinement passes and
+//    convex-hull masks (Sec. 2.3.3), then overlap resolution by a marker
+//    watershed (Sec. 2.4). Kept so its figures can be measured beside ours.
+//
+//  * Watershed (default): the same preprocessing, then a height-ordered
+//    flood from every local maximum of the smoothed height, inside a
+//    foreground that needs both cap colour and cap height; basins merge
+//    unless their peak stands `min_dynamic_mm` above the saddle where they
+//    meet (h-maxima by a merge tree), so touching caps part along the crease
+//    between their domes and small or low caps keep a marker of their own.
+//    Bin rims and the floor are recognised as structure, not growth, and
+//    every instance must be a dome.
+//
+// Everything runs on the orthographic mosaic (bed raster, heights above the
+// casing), so sizes in pixels times mm_per_px are true sizes. Parameters are
+// millimetres and are converted with the raster once.
+//
+// Errors: a contract violation (sizes or pixel types that differ) throws
+// std::invalid_argument; degenerate input (no depth, no caps, 1x1 px) is not
+// an error: the result is empty or what could be found, with a warning.
+
+#include "capwatch/pipeline/geometry.h"
+
+#include <opencv2/core.hpp>
+
+#include <functional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace capwatch::pipeline {
+
+enum class SegmentMethod { Watershed, RdGuideNet };
+
+struct SegmentConfig {
+    SegmentMethod method = SegmentMethod::Watershed;
+
+    // --- shared ---------------------------------------------------------
+    double max_cap_diameter_mm = 70.0;   // largest cap expected (sizes the paper's patch)
+    double min_cap_area_mm2 = 40.0;      // smaller instances are specks, removed
+    double casing_band_mm = 25.0;        // background within this of the casing plane fits the plane;
+                                         //   farther is floor or rim, not casing
+    double speck_area_mm2 = 12.0;        // overlap resolution: fragments under this are dropped
+
+    // --- RD-GuideNet (the paper's values converted at its 0.925 px/mm) ---
+    double peak_window_mm = 5.4;         // Gaussian-weighted 5x5 px window ...
+    double peak_stride_mm = 3.2;         //   ... moved with a 3 px stride
+    double min_marker_separation_mm = 19.5; // 18 px: closer markers are one cap
+    int boundary_directions = 36;        // rays from each marker
+    double refine_deviation_mm = 10.8;   // pass (b): 10 px from the mean of 10 neighbours
+    int refine_neighbours = 10;
+    double boundary_rise_mm = 1.0;       // a ray stops once the height rises this much (a neighbour)
+    double refine_sigma = 2.5;           // pass (c): radii beyond this many SDs are dropped
+
+    // --- Watershed (ours) -------------------------------------------------
+    double smooth_sigma_mm = 1.0;        // height smoothing before the flood
+    double min_cap_edge_mm = 3.0;        // a cap's rim stands at least this above the casing
+                                         //   (the youngest pins ~5 mm; casing clumps are brown)
+    double cap_colour_share = 0.22;      // a cap pixel is brighter than the casing by this share of
+                                         //   the casing-to-cap contrast (measured: 0.22 balances the
+                                         //   outline's missed and extra pixels; Otsu cuts into the
+                                         //   shaded sides and misses 16 % of cap pixels)
+    double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
+    double min_dome_mm = 1.5;            // an instance's top stands this far above its outline
+    double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
+    double structure_level_mm = 1.5;     //   ("level": height changes less than this per ~3 mm)
+    double max_elongation = 2.2;         // Feret over equivalent diameter beyond this: not a cap
+};
+
+// One cap, in bed coordinates.
+struct CapMeasurement {
+    int label = 0;                   // value in the label image
+    int area_px = 0;                 // visible pixels
+    double x_mm = 0, y_mm = 0;       // cap centre (the fitted outline's centre, hidden part included)
+    double centroid_x_mm = 0, centroid_y_mm = 0; // centroid of the visible mask
+    double diameter_mm = 0;          // equivalent-circle diameter of the whole cap (fitted outline)
+    double visible_diameter_mm = 0;  // equivalent-circle diameter of the visible area
+    double feret_mm = 0;             // maximum Feret diameter of the visible mask
+    double height_mm = 0;            // cap top above the casing: 97th percentile of the mask's heights
+    double area_mm2 = 0;             // visible area
+    double circularity = 0;          // 4 pi A / P^2 of the visible mask, 1 for a disc
+    double flatness = 0;             // height over diameter: falls as the cap opens (maturity cue)
+    double hidden_share = 0;         // share of the outline that borders another cap
+};
+
+struct Segmentation {
+    cv::Mat labels;                     // CV_32SC1 on the mosaic raster: 0 casing/other, 1..N caps
+    std::vector<CapMeasurement> caps;   // one per label, caps[i].label == i + 1
+    std::vector<std::string> warnings;  // degenerate input, explained
+    int markers = 0;                    // markers found before validation
+    int rejected = 0;                   // instances rejected (structure, not dome-shaped, specks)
+};
+
+// Called at each stage boundary with the name of the stage just finished, so
+// a caller (the bench, the daemon) can time stages without the pipeline
+// reading a clock.
+using StageHook = std::function<void(std::string_view stage)>;
+
+// Segments the caps of a mosaic. `rgb` CV_8UC3, `height_mm` CV_32FC1 (NaN =
+// unknown), both on `raster`.
+Segmentation segment(const cv::Mat& rgb, const cv::Mat& height_mm, const Raster& raster,
+                     const SegmentConfig& config, const StageHook& hook = {});
+
+// --- stages, exposed for tests and benchmarks -----------------------------
+
+struct Preprocessed {
+    cv::Mat1b gray;          // luminance of the mosaic
+    double casing_gray = 0;  // median luminance of the casing
+    double cap_gray = 0;     // median luminance of what stands tall above it
+    cv::Mat1b valid;         // 255 where the height is known
+    cv::Mat1b otsu;          // 255 where the gray value is above Otsu's threshold (Sec. 2.3.1)
+    double otsu_threshold = 0;
+    cv::Mat1f height;        // height above the fitted casing plane; unknown and background
+                             //   pixels hold 0 (the paper's homogenised background), so
+                             //   neither can make a peak or a boundary
+    cv::Vec3d casing_plane;  // casing height = a + b x_px + c y_px, mm, in the mosaic's heights
+    int casing_samples = 0;  // background pixels the plane was fitted on
+};
+
+// Otsu foreground, casing plane, homogenised height (paper Sec. 2.3.1).
+Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const SegmentConfig& config,
+                        std::vector<std::string>* warnings = nullptr);
+
+// Paper Sec. 2.3.2: Gaussian-weighted window response with stride, bilateral
+// smoothing, connected high-elevation regions, their highest pixels, then the
+// proximity filter. `height` as from preprocess(); `mm_per_px` of the raster.
+std::vector<cv::Point> depth_peak_markers(const cv::Mat1f& height, const cv::Mat1b& foreground,
+                                          double mm_per_px, const SegmentConfig& config);
+
+// Paper Eq. 5: the mean outward gradient over the square ring B(r) of a
+// min-max normalised patch, G(r) = mean_{p in B(r)} max(0, mean_{q in N8(p) n B(r+1)} D(p) - D(q)).
+// `patch` CV_32F, centred on the marker; returns G(1..R) at index r.
+std::vector<double> ring_gradient_profile(const cv::Mat1f& patch);
+
+// One ray of the radial search (Fig. 7): the outward-descent peaks along a
+// direction. Radii in px from the marker; 0 = none.
+struct RayBoundary {
+    double angle_rad = 0;
+    double radius_px = 0;   // the steepest descent before the depth rises again (candidate)
+    double backup_px = 0;   // the second-steepest (refinement pass (a))
+};
+
+// Paper Sec. 2.3.3: along each of `directions` rays from `marker`, the outward
+// gradient of the normalised patch; the boundary is the steepest descent, the
+// search stopping where the depth starts rising again (a touching neighbour).
+std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions);
+
+// Refinement passes (b) and (c) of Sec. 2.3.3 on the rays of pass (a): a
+// radius farther than `deviation_px` from the mean of its `neighbours`
+// contour neighbours is replaced by its backup when that fits, else dropped;
+// then points beyond `sigma` SDs of the mean radius about the centroid are
+// dropped. Returns the surviving boundary points.
+std::vector<cv::Point2f> refine_boundary(const std::vector<RayBoundary>& rays, cv::Point marker, double deviation_px,
+                                         int neighbours, double sigma);
+
+// An instance mask within its bounding box on the raster.
+struct InstanceMask {
+    cv::Rect box;
+    cv::Mat1b mask; // box.size(), 255 inside
+};
+
+// Sec. 2.4: instance masks that may overlap become one
+// label image. Pixels claimed once keep their label; pixels claimed by
+// several go to the instance whose confident interior reaches them first in
+// a watershed on the Sobel ridge map of `smoothed_height`, grown only inside
+// the overlap; then holes are filled and fragments under `speck_px` dropped.
+cv::Mat resolve_overlaps(const std::vector<InstanceMask>& masks, cv::Size size, const cv::Mat1f& smoothed_height, int speck_px);
+
+// Foreground of our method: cap colour (Otsu) and cap height together, bin
+// rims, walls and floor removed. 255 = cap pixel.
+cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config);
+
+// Long level runs of tall surface along rows or columns: rims and walls.
+cv::Mat1b structure_mask(const cv::Mat1f& height, double mm_per_px, const SegmentConfig& config);
+
+// Height-ordered flood from the local maxima of `height` inside `mask`,
+// merging basins whose dynamic is under `min_dynamic_mm`. CV_32S labels 1..N.
+cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, double min_dynamic_mm, int* markers = nullptr);
+
+// Measurements of every label 1..max of `labels` (CV_32S); `height` as from
+// preprocess(). Labels with no pixels get area 0.
+std::vector<CapMeasurement> measure_caps(const cv::Mat& labels, const cv::Mat1f& height, const Raster& raster);
+
+const char* to_string(SegmentMethod method);
+
+} // namespace capwatch::pipeline

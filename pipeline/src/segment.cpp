@@ -1,0 +1,1037 @@
+#include "capwatch/pipeline/segment.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace capwatch::pipeline {
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+
+int odd_at_least_3(double px) { return std::max(3, 2 * static_cast<int>(std::lround(0.5 * px)) + 1); }
+
+double median_of(std::vector<float>& v) {
+    if (v.empty())
+        return 0.0;
+    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    return *mid;
+}
+
+// Otsu's threshold of the values in `samples` (CV_8U); 0 when there are none.
+double otsu_of(const std::vector<uint8_t>& samples) {
+    if (samples.empty())
+        return 0.0;
+    cv::Mat row(1, static_cast<int>(samples.size()), CV_8UC1, const_cast<uint8_t*>(samples.data()));
+    cv::Mat ignored;
+    return cv::threshold(row, ignored, 0, 255, cv::THRESH_BINARY | cv::THRESH_OTSU);
+}
+
+// --- priority flood ----------------------------------------------------------
+//
+// Hand-written: cv::watershed takes 8-bit 3-channel images only, leaves -1
+// lines between basins and floods everything. These floods need float
+// priorities, growth limited to a mask (and, in overlap resolution, to the
+// pixels an instance claims), every pixel assigned, and the level at which
+// two basins meet. A bucket queue over quantised priorities keeps it O(n).
+class PriorityFlood {
+public:
+    PriorityFlood(const cv::Mat1f& cost, float step) : m_cost(cost), m_step(step) {
+        double lo = 0, hi = 0;
+        cv::minMaxLoc(cost, &lo, &hi);
+        m_min = static_cast<float>(lo);
+        const double levels = std::ceil((hi - lo) / step) + 1.0;
+        m_buckets.resize(static_cast<size_t>(std::clamp(levels, 1.0, 65536.0)));
+    }
+
+    // `labels` CV_32S: >0 seeds, 0 free. can_grow(index, label) says whether a
+    // free pixel may take the label; on_contact(p, q, label_p, label_q) is
+    // called when a growing basin touches another.
+    template <class CanGrow, class OnContact>
+    void run(cv::Mat1i& labels, CanGrow&& can_grow, OnContact&& on_contact) {
+        const int w = labels.cols, h = labels.rows;
+        int* lab = labels.ptr<int>(0);
+        for (int i = 0, n = w * h; i < n; ++i)
+            if (lab[i] > 0)
+                push(i, 0);
+        for (size_t level = 0; level < m_buckets.size(); ++level) {
+            auto& bucket = m_buckets[level];
+            for (size_t k = 0; k < bucket.size(); ++k) {
+                const int p = bucket[k];
+                const int l = lab[p];
+                const int x = p % w, y = p / w;
+                const int nbr[4] = {x > 0 ? p - 1 : -1, x + 1 < w ? p + 1 : -1, y > 0 ? p - w : -1,
+                                    y + 1 < h ? p + w : -1};
+                for (const int q : nbr) {
+                    if (q < 0)
+                        continue;
+                    if (lab[q] == 0) {
+                        if (can_grow(q, l)) {
+                            lab[q] = l;
+                            push(q, level);
+                        }
+                    } else if (lab[q] != l) {
+                        on_contact(p, q, l, lab[q]);
+                    }
+                }
+            }
+            bucket.clear();
+            bucket.shrink_to_fit();
+        }
+    }
+
+private:
+    void push(int index, size_t at_least) {
+        const float c = m_cost.ptr<float>(0)[index];
+        auto level = static_cast<size_t>(std::max(0.0f, (c - m_min) / m_step));
+        level = std::min(std::max(level, at_least), m_buckets.size() - 1);
+        m_buckets[level].push_back(index);
+    }
+
+    const cv::Mat1f& m_cost;
+    float m_step;
+    float m_min = 0;
+    std::vector<std::vector<int>> m_buckets;
+};
+
+struct UnionFind {
+    std::vector<int> parent;
+    explicit UnionFind(int n) : parent(static_cast<size_t>(n)) { std::iota(parent.begin(), parent.end(), 0); }
+    int find(int a) {
+        while (parent[static_cast<size_t>(a)] != a)
+            a = parent[static_cast<size_t>(a)] = parent[static_cast<size_t>(parent[static_cast<size_t>(a)])];
+        return a;
+    }
+};
+
+// Renumbers labels to 1..N in order of first appearance; returns N.
+int compact_labels(cv::Mat1i& labels, const std::vector<int>& map_in = {}) {
+    std::unordered_map<int, int> remap;
+    int next = 0;
+    for (int y = 0; y < labels.rows; ++y) {
+        int* row = labels.ptr<int>(y);
+        for (int x = 0; x < labels.cols; ++x) {
+            int l = row[x];
+            if (l > 0 && !map_in.empty())
+                l = map_in[static_cast<size_t>(l)];
+            if (l <= 0) {
+                row[x] = 0;
+                continue;
+            }
+            auto [it, fresh] = remap.try_emplace(l, next + 1);
+            if (fresh)
+                ++next;
+            row[x] = it->second;
+        }
+    }
+    return next;
+}
+
+struct LabelBoxes {
+    std::vector<cv::Rect> box;   // index = label
+    std::vector<int> area;
+};
+
+LabelBoxes label_boxes(const cv::Mat1i& labels, int count) {
+    LabelBoxes b;
+    std::vector<int> x0(static_cast<size_t>(count) + 1, INT32_MAX), y0 = x0, x1(static_cast<size_t>(count) + 1, -1),
+        y1 = x1;
+    b.area.assign(static_cast<size_t>(count) + 1, 0);
+    for (int y = 0; y < labels.rows; ++y) {
+        const int* row = labels.ptr<int>(y);
+        for (int x = 0; x < labels.cols; ++x) {
+            const auto l = static_cast<size_t>(row[x]);
+            if (!l)
+                continue;
+            x0[l] = std::min(x0[l], x);
+            x1[l] = std::max(x1[l], x);
+            y0[l] = std::min(y0[l], y);
+            y1[l] = std::max(y1[l], y);
+            ++b.area[l];
+        }
+    }
+    b.box.resize(static_cast<size_t>(count) + 1);
+    for (size_t l = 1; l < b.box.size(); ++l)
+        if (x1[l] >= 0)
+            b.box[l] = cv::Rect(x0[l], y0[l], x1[l] - x0[l] + 1, y1[l] - y0[l] + 1);
+    return b;
+}
+
+// Per label: keep the largest 8-connected piece, fill its holes, drop it if
+// under `min_px`. Returns the surviving count after compaction.
+int clean_labels(cv::Mat1i& labels, int min_px) {
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    const int count = static_cast<int>(hi);
+    if (count <= 0)
+        return 0;
+    const LabelBoxes boxes = label_boxes(labels, count);
+    for (int l = 1; l <= count; ++l) {
+        const cv::Rect box = boxes.box[static_cast<size_t>(l)];
+        if (box.empty())
+            continue;
+        // One pixel of margin so the outside is connected around the piece.
+        const cv::Rect outer = (box + cv::Size(2, 2) - cv::Point(1, 1)) & cv::Rect(0, 0, labels.cols, labels.rows);
+        cv::Mat1i roi = labels(outer);
+        cv::Mat1b mine = roi == l;
+        cv::Mat1i cc;
+        cv::Mat stats, centroids;
+        const int n = cv::connectedComponentsWithStats(mine, cc, stats, centroids, 8, CV_32S);
+        int best = 0, best_area = 0;
+        for (int k = 1; k < n; ++k)
+            if (stats.at<int>(k, cv::CC_STAT_AREA) > best_area) {
+                best_area = stats.at<int>(k, cv::CC_STAT_AREA);
+                best = k;
+            }
+        const bool keep = best_area >= min_px;
+        // Holes: free pixels of the box not connected to its border.
+        cv::Mat1b piece = cc == best;
+        cv::Mat1b outside = piece == 0;
+        cv::Mat1b padded;
+        cv::copyMakeBorder(outside, padded, 1, 1, 1, 1, cv::BORDER_CONSTANT, 255);
+        cv::floodFill(padded, cv::Point(0, 0), 0);
+        const cv::Mat1b holes = padded(cv::Rect(1, 1, outside.cols, outside.rows));
+        for (int y = 0; y < roi.rows; ++y)
+            for (int x = 0; x < roi.cols; ++x) {
+                int& v = roi(y, x);
+                if (v == l && (!keep || !piece(y, x)))
+                    v = 0;
+                else if (keep && v == 0 && holes(y, x))
+                    v = l;
+            }
+    }
+    return compact_labels(labels);
+}
+
+void check_inputs(const cv::Mat& rgb, const cv::Mat& height) {
+    if (!rgb.empty() && rgb.type() != CV_8UC3)
+        throw std::invalid_argument("segment: mosaic RGB must be CV_8UC3");
+    if (!height.empty() && height.type() != CV_32FC1)
+        throw std::invalid_argument("segment: mosaic height must be CV_32FC1");
+    if (rgb.size() != height.size())
+        throw std::invalid_argument("segment: mosaic RGB and height differ in size");
+}
+
+} // namespace
+
+const char* to_string(SegmentMethod method) {
+    return method == SegmentMethod::RdGuideNet ? "rd-guidenet" : "watershed";
+}
+
+// --- preprocessing (paper Sec. 2.3.1) ------------------------------------------
+
+Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const SegmentConfig& config,
+                        std::vector<std::string>* warnings) {
+    check_inputs(rgb, height_mm);
+    Preprocessed pre;
+    const cv::Size size = rgb.size();
+    pre.height = cv::Mat1f::zeros(size);
+    pre.valid = cv::Mat1b::zeros(size);
+    pre.otsu = cv::Mat1b::zeros(size);
+    pre.casing_plane = cv::Vec3d(0, 0, 0);
+    if (size.area() == 0)
+        return pre;
+    auto warn = [&](std::string text) {
+        if (warnings)
+            warnings->push_back(std::move(text));
+    };
+    cv::cvtColor(rgb, pre.gray, cv::COLOR_BGR2GRAY);
+    for (int y = 0; y < size.height; ++y) {
+        const float* h = height_mm.ptr<float>(y);
+        uint8_t* v = pre.valid.ptr<uint8_t>(y);
+        for (int x = 0; x < size.width; ++x)
+            v[x] = std::isfinite(h[x]) ? 255 : 0;
+    }
+    const int valid_px = cv::countNonZero(pre.valid);
+    if (valid_px == 0)
+        warn("the mosaic has no depth at all: no cap can be told from the casing");
+
+    // Otsu over the whole mosaic's luminance, as the paper does.
+    double lo = 0, hi = 0;
+    cv::minMaxLoc(pre.gray, &lo, &hi);
+    if (hi - lo >= 8.0)
+        pre.otsu_threshold = cv::threshold(pre.gray, pre.otsu, 0, 255, cv::THRESH_BINARY | cv::THRESH_OTSU);
+    else
+        warn("the mosaic has no contrast (luminance " + std::to_string(static_cast<int>(lo)) + ".." +
+             std::to_string(static_cast<int>(hi)) + "): no foreground");
+
+    // The casing plane: background pixels near the casing's median level,
+    // fitted by least squares (a tilted rail or camera shows as a slope).
+    std::vector<float> bg;
+    for (int y = 0; y < size.height; y += 2)
+        for (int x = 0; x < size.width; x += 2)
+            if (pre.valid(y, x) && !pre.otsu(y, x))
+                bg.push_back(height_mm.at<float>(y, x));
+    const double level = median_of(bg);
+    // Least squares, then twice more on the pixels near the last fit: the
+    // background also holds shaded cap sides, clumps and rims, which would
+    // lift a single fit by millimetres.
+    cv::Vec3d plane(level, 0, 0);
+    double band = config.casing_band_mm;
+    bool fitted = false;
+    for (int pass = 0; pass < 3; ++pass, band = 3.0) {
+        cv::Matx33d ata = cv::Matx33d::zeros();
+        cv::Vec3d atb(0, 0, 0);
+        int samples = 0;
+        for (int y = 0; y < size.height; y += 2)
+            for (int x = 0; x < size.width; x += 2) {
+                const float h = height_mm.at<float>(y, x);
+                if (!pre.valid(y, x) || pre.otsu(y, x) || std::abs(h - (plane[0] + plane[1] * x + plane[2] * y)) > band)
+                    continue;
+                const cv::Vec3d a(1.0, x, y);
+                ata += a * a.t();
+                atb += a * static_cast<double>(h);
+                ++samples;
+            }
+        if (samples < 50 || cv::determinant(ata) <= 1e-9)
+            break;
+        cv::solve(ata, atb, plane, cv::DECOMP_CHOLESKY);
+        pre.casing_samples = samples;
+        fitted = true;
+    }
+    if (fitted) {
+        pre.casing_plane = plane;
+    } else if (valid_px > 0) {
+        pre.casing_plane = cv::Vec3d(level, 0, 0);
+        warn("too little casing is visible to fit its plane; heights are taken above the median background");
+    }
+
+    // Heights above the plane. Background pixels take the plane's level (the
+    // paper's homogenisation); unknown pixels inside the foreground take the
+    // mean of known neighbours, and stay 0 where none are near.
+    const cv::Vec3d p = pre.casing_plane;
+    cv::Mat1f known = cv::Mat1f::zeros(size), weight = cv::Mat1f::zeros(size);
+    for (int y = 0; y < size.height; ++y) {
+        const float* h = height_mm.ptr<float>(y);
+        for (int x = 0; x < size.width; ++x) {
+            if (!pre.valid(y, x))
+                continue;
+            const auto rel = static_cast<float>(h[x] - (p[0] + p[1] * x + p[2] * y));
+            known(y, x) = rel;
+            weight(y, x) = 1.0f;
+        }
+    }
+    pre.height = known.clone();
+    cv::Mat1f sum, wsum;
+    const int k = odd_at_least_3(5.0);
+    cv::boxFilter(known, sum, CV_32F, cv::Size(k, k), cv::Point(-1, -1), false);
+    cv::boxFilter(weight, wsum, CV_32F, cv::Size(k, k), cv::Point(-1, -1), false);
+    for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x) {
+            if (!pre.otsu(y, x))
+                continue;
+            if (!pre.valid(y, x) && wsum(y, x) > 0.5f)
+                pre.height(y, x) = sum(y, x) / wsum(y, x);
+        }
+
+    // Luminance of the casing and of what stands tall, for our colour test.
+    std::vector<float> casing_gray, tall_gray;
+    for (int y = 0; y < size.height; y += 2)
+        for (int x = 0; x < size.width; x += 2) {
+            if (!pre.valid(y, x))
+                continue;
+            const float h = known(y, x);
+            if (std::abs(h) < 2.0f)
+                casing_gray.push_back(pre.gray(y, x));
+            else if (h > 8.0f && h < 200.0f)
+                tall_gray.push_back(pre.gray(y, x));
+        }
+    pre.casing_gray = casing_gray.empty() ? pre.otsu_threshold : median_of(casing_gray);
+    pre.cap_gray = tall_gray.empty() ? 255.0 : median_of(tall_gray);
+    return pre;
+}
+
+// --- RD-GuideNet markers (paper Sec. 2.3.2) -------------------------------------
+
+std::vector<cv::Point> depth_peak_markers(const cv::Mat1f& height, const cv::Mat1b& foreground, double mm_per_px,
+                                          const SegmentConfig& config) {
+    std::vector<cv::Point> markers;
+    if (height.empty())
+        return markers;
+    // Gaussian-weighted window with a stride: a blur sampled every `stride` px.
+    const int window = odd_at_least_3(config.peak_window_mm / mm_per_px);
+    const int stride = std::max(1, static_cast<int>(std::lround(config.peak_stride_mm / mm_per_px)));
+    cv::Mat1f blurred;
+    cv::GaussianBlur(height, blurred, cv::Size(window, window), 0.0);
+    const int gw = (height.cols + stride - 1) / stride, gh = (height.rows + stride - 1) / stride;
+    cv::Mat1f response(gh, gw);
+    cv::Mat1b cell_fg(gh, gw);
+    for (int j = 0; j < gh; ++j)
+        for (int i = 0; i < gw; ++i) {
+            const int y = std::min(height.rows - 1, j * stride), x = std::min(height.cols - 1, i * stride);
+            response(j, i) = foreground(y, x) ? blurred(y, x) : 0.0f;
+            cell_fg(j, i) = foreground(y, x);
+        }
+    // Bilateral smoothing keeps the steps at cap edges while calming the tops.
+    cv::Mat1f smoothed;
+    cv::bilateralFilter(response, smoothed, 5, 2.0, 2.0);
+
+    // High-elevation regions: above Otsu's threshold of the foreground cells' response.
+    double hi = 0;
+    cv::minMaxLoc(smoothed, nullptr, &hi);
+    if (hi <= 0.0)
+        return markers;
+    std::vector<uint8_t> samples;
+    for (int j = 0; j < gh; ++j)
+        for (int i = 0; i < gw; ++i)
+            if (cell_fg(j, i) && smoothed(j, i) > 0.0f)
+                samples.push_back(static_cast<uint8_t>(std::clamp(255.0 * smoothed(j, i) / hi, 0.0, 255.0)));
+    const double threshold = otsu_of(samples) * hi / 255.0;
+    cv::Mat1b high = (smoothed > threshold) & (cell_fg > 0);
+    cv::Mat1i cc;
+    const int n = cv::connectedComponents(high, cc, 8, CV_32S);
+    std::vector<float> best(static_cast<size_t>(n), -1e9f);
+    std::vector<cv::Point> at(static_cast<size_t>(n));
+    for (int j = 0; j < gh; ++j)
+        for (int i = 0; i < gw; ++i) {
+            const auto c = static_cast<size_t>(cc(j, i));
+            if (c && smoothed(j, i) > best[c]) {
+                best[c] = smoothed(j, i);
+                at[c] = {i, j};
+            }
+        }
+    // The highest pixel of each region, on the full raster.
+    struct Peak {
+        cv::Point p;
+        float h;
+    };
+    std::vector<Peak> peaks;
+    for (size_t c = 1; c < static_cast<size_t>(n); ++c) {
+        const cv::Rect cell(at[c].x * stride - stride / 2, at[c].y * stride - stride / 2, stride + 1, stride + 1);
+        const cv::Rect r = cell & cv::Rect(0, 0, height.cols, height.rows);
+        cv::Point local;
+        double top = 0;
+        cv::minMaxLoc(blurred(r), nullptr, &top, nullptr, &local);
+        peaks.push_back({r.tl() + local, static_cast<float>(top)});
+    }
+    // Proximity filter: the higher of two markers closer than the separation wins.
+    std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.h > b.h; });
+    const double sep2 = std::pow(config.min_marker_separation_mm / mm_per_px, 2);
+    for (const Peak& pk : peaks) {
+        bool near = false;
+        for (const cv::Point& m : markers) {
+            const cv::Point d = m - pk.p;
+            near |= d.x * d.x + d.y * d.y < sep2;
+        }
+        if (!near)
+            markers.push_back(pk.p);
+    }
+    return markers;
+}
+
+// --- radial gradient boundary (paper Eq. 5, Fig. 7) -----------------------------
+
+namespace {
+
+// Chebyshev distance: ring index of an offset.
+int ring_of(int dx, int dy) { return std::max(std::abs(dx), std::abs(dy)); }
+
+// The outward gradient of pixel (x, y) on ring r of `patch` (centre c): the
+// mean over its 8 neighbours on ring r+1 of D(p) - D(q), floored at 0.
+double outward_gradient(const cv::Mat1f& patch, cv::Point c, int x, int y) {
+    const int r = ring_of(x - c.x, y - c.y);
+    double sum = 0;
+    int count = 0;
+    for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+            const int qx = x + dx, qy = y + dy;
+            if ((dx == 0 && dy == 0) || qx < 0 || qy < 0 || qx >= patch.cols || qy >= patch.rows)
+                continue;
+            if (ring_of(qx - c.x, qy - c.y) != r + 1)
+                continue;
+            sum += patch(y, x) - patch(qy, qx);
+            ++count;
+        }
+    return count ? std::max(0.0, sum / count) : 0.0;
+}
+
+// Min-max normalised patch of `height` around `centre` (outside the raster: 0).
+cv::Mat1f normalised_patch(const cv::Mat1f& height, cv::Point centre, int radius) {
+    const int side = 2 * radius + 1;
+    cv::Mat1f patch = cv::Mat1f::zeros(side, side);
+    const cv::Rect want(centre.x - radius, centre.y - radius, side, side);
+    const cv::Rect have = want & cv::Rect(0, 0, height.cols, height.rows);
+    if (have.empty())
+        return patch;
+    height(have).copyTo(patch(have - want.tl()));
+    double lo = 0, hi = 0;
+    cv::minMaxLoc(patch, &lo, &hi);
+    if (hi - lo > 1e-6)
+        patch = (patch - lo) / (hi - lo);
+    return patch;
+}
+
+} // namespace
+
+std::vector<double> ring_gradient_profile(const cv::Mat1f& patch) {
+    const int radius = std::min(patch.cols, patch.rows) / 2;
+    const cv::Point c(patch.cols / 2, patch.rows / 2);
+    std::vector<double> g(static_cast<size_t>(std::max(radius, 1)), 0.0);
+    for (int r = 1; r < radius; ++r) {
+        double sum = 0;
+        int count = 0;
+        for (int y = c.y - r; y <= c.y + r; ++y)
+            for (int x = c.x - r; x <= c.x + r; ++x) {
+                if (ring_of(x - c.x, y - c.y) != r)
+                    continue;
+                sum += outward_gradient(patch, c, x, y);
+                ++count;
+            }
+        g[static_cast<size_t>(r)] = count ? sum / count : 0.0;
+    }
+    return g;
+}
+
+std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions) {
+    std::vector<RayBoundary> rays(static_cast<size_t>(std::max(directions, 0)));
+    if (height.empty() || radius_px < 2)
+        return rays;
+    const cv::Mat1f patch = normalised_patch(height, marker, radius_px);
+    double lo = 0, hi = 0;
+    {
+        const cv::Rect want(marker.x - radius_px, marker.y - radius_px, 2 * radius_px + 1, 2 * radius_px + 1);
+        const cv::Rect have = want & cv::Rect(0, 0, height.cols, height.rows);
+        if (!have.empty())
+            cv::minMaxLoc(height(have), &lo, &hi);
+    }
+    const double span_mm = std::max(hi - lo, 1e-6);
+    const cv::Point c(radius_px, radius_px);
+    // Ring G(r) of Eq. 5 is the fallback for rays that find no descent.
+    const std::vector<double> ring_g = ring_gradient_profile(patch);
+    const double ring_best = static_cast<double>(std::max_element(ring_g.begin(), ring_g.end()) - ring_g.begin());
+
+    for (int k = 0; k < directions; ++k) {
+        RayBoundary& ray = rays[static_cast<size_t>(k)];
+        ray.angle_rad = 2.0 * kPi * k / directions;
+        const double dx = std::cos(ray.angle_rad), dy = std::sin(ray.angle_rad);
+        const double to_ring = 1.0 / std::max(std::abs(dx), std::abs(dy)); // unit ring step along the ray
+        std::vector<double> g(static_cast<size_t>(radius_px), 0.0), d(static_cast<size_t>(radius_px), 0.0);
+        int last = 0;
+        double lowest = 1e9;
+        for (int r = 1; r < radius_px; ++r) {
+            const int x = c.x + static_cast<int>(std::lround(r * dx * to_ring));
+            const int y = c.y + static_cast<int>(std::lround(r * dy * to_ring));
+            d[static_cast<size_t>(r)] = patch(y, x);
+            g[static_cast<size_t>(r)] = outward_gradient(patch, c, x, y);
+            last = r;
+            lowest = std::min(lowest, static_cast<double>(patch(y, x)));
+            // Fig. 7: the depth rises again past the valley: a touching neighbour.
+            if ((patch(y, x) - lowest) * span_mm > 1.0)
+                break;
+        }
+        // Pass (a): the two steepest descents (local maxima of g) before the stop.
+        double best = 0, second = 0;
+        int best_r = 0, second_r = 0;
+        for (int r = 1; r <= last; ++r) {
+            const double v = g[static_cast<size_t>(r)];
+            const double before = r > 1 ? g[static_cast<size_t>(r - 1)] : 0.0;
+            const double after = r < last ? g[static_cast<size_t>(r + 1)] : 0.0;
+            if (v <= 0.0 || v < before || v < after)
+                continue;
+            if (v > best) {
+                second = best;
+                second_r = best_r;
+                best = v;
+                best_r = r;
+            } else if (v > second) {
+                second = v;
+                second_r = r;
+            }
+        }
+        // The boundary lies between the last cap pixel and the first outside.
+        const double r_px = best_r ? best_r + 0.5 : ring_best + 0.5;
+        ray.radius_px = r_px * to_ring;
+        ray.backup_px = second_r ? (second_r + 0.5) * to_ring : 0.0;
+    }
+    return rays;
+}
+
+std::vector<cv::Point2f> refine_boundary(const std::vector<RayBoundary>& rays, cv::Point marker, double deviation_px,
+                                         int neighbours, double sigma) {
+    const int n = static_cast<int>(rays.size());
+    std::vector<double> radius(rays.size());
+    for (size_t i = 0; i < rays.size(); ++i)
+        radius[i] = rays[i].radius_px;
+    // Pass (b): against the mean of the contour neighbours either side.
+    std::vector<double> refined = radius;
+    const int half = std::max(1, neighbours / 2);
+    for (int i = 0; i < n; ++i) {
+        double sum = 0;
+        int count = 0;
+        for (int k = -half; k <= half; ++k) {
+            const double r = radius[static_cast<size_t>(((i + k) % n + n) % n)];
+            if (k != 0 && r > 0) {
+                sum += r;
+                ++count;
+            }
+        }
+        if (!count)
+            continue;
+        const double mean = sum / count;
+        auto& r = refined[static_cast<size_t>(i)];
+        if (std::abs(r - mean) > deviation_px) {
+            const double b = rays[static_cast<size_t>(i)].backup_px;
+            r = b > 0 && std::abs(b - mean) <= deviation_px ? b : 0.0;
+        }
+    }
+    std::vector<cv::Point2f> points;
+    for (int i = 0; i < n; ++i) {
+        const double r = refined[static_cast<size_t>(i)];
+        if (r <= 0)
+            continue;
+        const double a = rays[static_cast<size_t>(i)].angle_rad;
+        points.emplace_back(static_cast<float>(marker.x + r * std::cos(a)), static_cast<float>(marker.y + r * std::sin(a)));
+    }
+    if (points.size() < 3)
+        return points;
+    // Pass (c): radii about the centroid beyond `sigma` SDs are outliers.
+    cv::Point2f centroid(0, 0);
+    for (const auto& p : points)
+        centroid += p * (1.0f / static_cast<float>(points.size()));
+    std::vector<double> dist;
+    for (const auto& p : points)
+        dist.push_back(cv::norm(p - centroid));
+    const double mean = std::accumulate(dist.begin(), dist.end(), 0.0) / static_cast<double>(dist.size());
+    double var = 0;
+    for (const double d : dist)
+        var += (d - mean) * (d - mean);
+    const double sd = std::sqrt(var / static_cast<double>(dist.size()));
+    std::vector<cv::Point2f> kept;
+    for (size_t i = 0; i < points.size(); ++i)
+        if (std::abs(dist[i] - mean) <= sigma * sd + 1e-9)
+            kept.push_back(points[i]);
+    return kept;
+}
+
+// --- overlap resolution (paper Sec. 2.4) ----------------------------------------
+
+cv::Mat resolve_overlaps(const std::vector<InstanceMask>& masks, cv::Size size, const cv::Mat1f& smoothed_height,
+                         int speck_px) {
+    cv::Mat1i labels = cv::Mat1i::zeros(size);
+    if (size.area() == 0 || masks.empty())
+        return labels;
+    cv::Mat1b count = cv::Mat1b::zeros(size);
+    const cv::Rect all(0, 0, size.width, size.height);
+    for (size_t i = 0; i < masks.size(); ++i) {
+        const cv::Rect box = masks[i].box & all;
+        for (int y = box.y; y < box.y + box.height; ++y)
+            for (int x = box.x; x < box.x + box.width; ++x)
+                if (masks[i].mask(y - masks[i].box.y, x - masks[i].box.x)) {
+                    count(y, x) = static_cast<uint8_t>(std::min(255, count(y, x) + 1));
+                    labels(y, x) = static_cast<int>(i) + 1;
+                }
+    }
+    // Pixels claimed once keep their label; the overlap starts free.
+    cv::Mat1b overlap = count > 1;
+    labels.setTo(0, overlap);
+    const auto claims = [&](int index, int label) {
+        const InstanceMask& m = masks[static_cast<size_t>(label - 1)];
+        const cv::Point p(index % size.width, index / size.width);
+        return m.box.contains(p) && m.mask(p.y - m.box.y, p.x - m.box.x) != 0;
+    };
+    // The Sobel ridge map of the smoothed depth: basins meet on its ridges.
+    cv::Mat1f gx, gy, ridge;
+    cv::Sobel(smoothed_height, gx, CV_32F, 1, 0, 3);
+    cv::Sobel(smoothed_height, gy, CV_32F, 0, 1, 3);
+    cv::magnitude(gx, gy, ridge);
+    PriorityFlood flood(ridge, 0.05f);
+    flood.run(labels, [&](int q, int l) { return overlap.ptr<uint8_t>(0)[q] && claims(q, l); },
+              [](int, int, int, int) {});
+    // Overlap no claimant reached (an instance wholly inside another): the last claimant.
+    for (size_t i = 0; i < masks.size(); ++i) {
+        const cv::Rect box = masks[i].box & all;
+        for (int y = box.y; y < box.y + box.height; ++y)
+            for (int x = box.x; x < box.x + box.width; ++x)
+                if (overlap(y, x) && labels(y, x) == 0 && masks[i].mask(y - masks[i].box.y, x - masks[i].box.x))
+                    labels(y, x) = -static_cast<int>(i) - 1;
+    }
+    labels = cv::abs(labels);
+    clean_labels(labels, speck_px);
+    return labels;
+}
+
+// --- our method --------------------------------------------------------------
+
+cv::Mat1b structure_mask(const cv::Mat1f& height, double mm_per_px, const SegmentConfig& config) {
+    cv::Mat1b structure = cv::Mat1b::zeros(height.size());
+    if (height.empty())
+        return structure;
+    // Rims and walls are long and level; a row of caps rises and falls.
+    // A pixel is level along x (or y) when the height 2 px either side
+    // differs by less than the level step; runs of tall level pixels longer
+    // than any cap are structure.
+    const int run = std::max(3, static_cast<int>(std::lround(config.structure_run_mm / mm_per_px)));
+    const auto level = static_cast<float>(config.structure_level_mm);
+    const auto tall = static_cast<float>(config.min_cap_edge_mm);
+    const int w = height.cols, h = height.rows;
+    cv::Mat1b level_x = cv::Mat1b::zeros(height.size()), level_y = cv::Mat1b::zeros(height.size());
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x) {
+            const float v = height(y, x);
+            if (v <= tall)
+                continue;
+            const float l = height(y, std::max(0, x - 2)), r = height(y, std::min(w - 1, x + 2));
+            const float u = height(std::max(0, y - 2), x), d = height(std::min(h - 1, y + 2), x);
+            level_x(y, x) = std::abs(l - v) < level && std::abs(r - v) < level ? 255 : 0;
+            level_y(y, x) = std::abs(u - v) < level && std::abs(d - v) < level ? 255 : 0;
+        }
+    cv::Mat1b along_x, along_y;
+    cv::morphologyEx(level_x, along_x, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, {run, 1}));
+    cv::morphologyEx(level_y, along_y, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, {1, run}));
+    structure = along_x | along_y;
+    if (cv::countNonZero(structure) == 0)
+        return structure;
+    // The whole of a rim: the tall surface at the runs' own level that is
+    // connected to them (its corners and broken stretches are not long
+    // runs). A cap beside a rim stays apart: its edge stands lower.
+    std::vector<float> levels;
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            if (structure(y, x))
+                levels.push_back(height(y, x));
+    const float rim_level = static_cast<float>(median_of(levels));
+    const float band = 3.0f * level + 1.0f;
+    cv::Mat1b at_level(height.size());
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            at_level(y, x) = std::abs(height(y, x) - rim_level) < band ? 255 : 0;
+    cv::Mat1i cc;
+    const int n = cv::connectedComponents(at_level, cc, 8, CV_32S);
+    std::vector<uint8_t> touches(static_cast<size_t>(n), 0);
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            if (structure(y, x))
+                touches[static_cast<size_t>(cc(y, x))] = 1;
+    for (int y = 0; y < h; ++y)
+        for (int x = 0; x < w; ++x)
+            if (const int c = cc(y, x); c > 0 && touches[static_cast<size_t>(c)])
+                structure(y, x) = 255;
+    // Its walls: a couple of millimetres either side.
+    const int grow = odd_at_least_3(4.0 / mm_per_px);
+    cv::dilate(structure, structure, cv::getStructuringElement(cv::MORPH_RECT, {grow, grow}));
+    return structure;
+}
+
+cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config) {
+    cv::Mat1b fg = cv::Mat1b::zeros(pre.height.size());
+    if (pre.height.empty())
+        return fg;
+    const double gray_min = pre.casing_gray + config.cap_colour_share * (pre.cap_gray - pre.casing_gray);
+    const auto edge = static_cast<float>(config.min_cap_edge_mm);
+    for (int y = 0; y < fg.rows; ++y)
+        for (int x = 0; x < fg.cols; ++x)
+            fg(y, x) = pre.height(y, x) > edge && pre.gray(y, x) > gray_min ? 255 : 0;
+    const cv::Mat1b structure = structure_mask(pre.height, mm_per_px, config);
+    fg.setTo(0, structure);
+    // Lone bright specks and one-pixel spurs are not caps.
+    cv::morphologyEx(fg, fg, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+    return fg;
+}
+
+cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, double min_dynamic_mm, int* markers) {
+    cv::Mat1i labels = cv::Mat1i::zeros(height.size());
+    if (markers)
+        *markers = 0;
+    if (height.empty())
+        return labels;
+    // Every local maximum inside the mask seeds a basin.
+    cv::Mat1f dilated;
+    cv::dilate(height, dilated, cv::Mat());
+    int next = 0;
+    std::vector<float> peak{0.0f};
+    for (int y = 0; y < height.rows; ++y)
+        for (int x = 0; x < height.cols; ++x)
+            if (mask(y, x) && height(y, x) >= dilated(y, x)) {
+                labels(y, x) = ++next;
+                peak.push_back(height(y, x));
+            }
+    if (!next)
+        return labels;
+    // Flood from the tops down; where two basins meet, remember the highest
+    // meeting level (the saddle).
+    cv::Mat1f cost = -height;
+    std::unordered_map<uint64_t, float> saddle;
+    PriorityFlood flood(cost, 0.05f);
+    const float* h = height.ptr<float>(0);
+    flood.run(
+        labels, [&](int q, int) { return mask.ptr<uint8_t>(0)[q] != 0; },
+        [&](int p, int q, int a, int b) {
+            const uint64_t key = a < b ? (uint64_t(a) << 32 | uint32_t(b)) : (uint64_t(b) << 32 | uint32_t(a));
+            const float s = std::min(h[p], h[q]);
+            auto [it, fresh] = saddle.try_emplace(key, s);
+            if (!fresh)
+                it->second = std::max(it->second, s);
+        });
+    // h-maxima by a merge tree: in falling saddle order, a basin whose peak
+    // stands less than the dynamic above the saddle joins its neighbour.
+    std::vector<std::pair<float, uint64_t>> order;
+    order.reserve(saddle.size());
+    for (const auto& [key, s] : saddle)
+        order.emplace_back(s, key);
+    std::sort(order.begin(), order.end(), [](const auto& a, const auto& b) { return a.first > b.first; });
+    UnionFind uf(next + 1);
+    for (const auto& [s, key] : order) {
+        const int a = uf.find(static_cast<int>(key >> 32)), b = uf.find(static_cast<int>(key & 0xffffffffu));
+        if (a == b)
+            continue;
+        if (std::min(peak[static_cast<size_t>(a)], peak[static_cast<size_t>(b)]) - s < min_dynamic_mm) {
+            const int keep = peak[static_cast<size_t>(a)] >= peak[static_cast<size_t>(b)] ? a : b;
+            const int gone = keep == a ? b : a;
+            uf.parent[static_cast<size_t>(gone)] = keep;
+        }
+    }
+    std::vector<int> root(static_cast<size_t>(next) + 1, 0);
+    for (int l = 1; l <= next; ++l)
+        root[static_cast<size_t>(l)] = uf.find(l);
+    const int count = compact_labels(labels, root);
+    if (markers)
+        *markers = count;
+    return labels;
+}
+
+// --- measurements -------------------------------------------------------------
+
+std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat1f& height, const Raster& raster) {
+    std::vector<CapMeasurement> caps;
+    if (labels_in.empty())
+        return caps;
+    const cv::Mat1i labels = labels_in;
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    const int count = static_cast<int>(hi);
+    if (count <= 0)
+        return caps;
+    const LabelBoxes boxes = label_boxes(labels, count);
+    const double sx = raster.mm_per_px_x, sy = raster.mm_per_px_y;
+    const cv::Rect all(0, 0, labels.cols, labels.rows);
+    caps.resize(static_cast<size_t>(count));
+    std::vector<float> heights;
+    for (int l = 1; l <= count; ++l) {
+        CapMeasurement& m = caps[static_cast<size_t>(l - 1)];
+        m.label = l;
+        const cv::Rect box = boxes.box[static_cast<size_t>(l)];
+        if (box.empty())
+            continue;
+        heights.clear();
+        double cx = 0, cy = 0;
+        // Outline points half way between an inside pixel and an outside
+        // neighbour: the free ones (casing outside) trace the cap's true
+        // edge; the ones against another cap are where it is hidden.
+        std::vector<cv::Point2f> free_edge;
+        int edge_total = 0, edge_hidden = 0;
+        for (int y = box.y; y < box.y + box.height; ++y)
+            for (int x = box.x; x < box.x + box.width; ++x) {
+                if (labels(y, x) != l)
+                    continue;
+                ++m.area_px;
+                cx += x;
+                cy += y;
+                heights.push_back(height(y, x));
+                const cv::Point nb[4] = {{x - 1, y}, {x + 1, y}, {x, y - 1}, {x, y + 1}};
+                for (const cv::Point& q : nb) {
+                    const int other = all.contains(q) ? labels(q.y, q.x) : 0;
+                    if (other == l)
+                        continue;
+                    ++edge_total;
+                    if (other > 0)
+                        ++edge_hidden;
+                    else
+                        free_edge.emplace_back(0.5f * static_cast<float>(x + q.x), 0.5f * static_cast<float>(y + q.y));
+                }
+            }
+        cx /= m.area_px;
+        cy /= m.area_px;
+        m.centroid_x_mm = raster.x_of(cx);
+        m.centroid_y_mm = raster.y_of(cy);
+        m.area_mm2 = m.area_px * sx * sy;
+        m.visible_diameter_mm = 2.0 * std::sqrt(m.area_mm2 / kPi);
+        m.hidden_share = edge_total ? static_cast<double>(edge_hidden) / edge_total : 0.0;
+
+        // Height: a robust top percentile, not the noisiest pixel.
+        const auto top = heights.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(heights.size() - 1));
+        std::nth_element(heights.begin(), top, heights.end());
+        m.height_mm = *top;
+
+        // Feret and perimeter from the mask's outer contour.
+        cv::Mat1b mine = labels(box) == l;
+        std::vector<std::vector<cv::Point>> contours;
+        cv::findContours(mine, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
+        double perimeter = 0;
+        std::vector<cv::Point> outline;
+        for (const auto& c : contours) {
+            perimeter += cv::arcLength(c, true);
+            outline.insert(outline.end(), c.begin(), c.end());
+        }
+        if (!outline.empty()) {
+            std::vector<cv::Point> hull;
+            cv::convexHull(outline, hull);
+            double feret2 = 0;
+            for (size_t i = 0; i < hull.size(); ++i)
+                for (size_t j = i + 1; j < hull.size(); ++j) {
+                    const double dx = (hull[i].x - hull[j].x) * sx, dy = (hull[i].y - hull[j].y) * sy;
+                    feret2 = std::max(feret2, dx * dx + dy * dy);
+                }
+            // A pixel's extent: a 1 px mask is 1 px wide, not 0.
+            m.feret_mm = std::sqrt(feret2) + 0.5 * (sx + sy);
+        }
+        // 4 pi A / P^2 with the pixel-centre perimeter; a disc of pixels gives ~1.
+        const double perimeter_mm = (perimeter + kPi) * 0.5 * (sx + sy);
+        m.circularity = perimeter_mm > 0 ? std::min(1.0, 4.0 * kPi * m.area_mm2 / (perimeter_mm * perimeter_mm)) : 0.0;
+
+        // The whole cap: an ellipse through the free outline when the cap is
+        // partly hidden and enough of its edge shows; else the visible disc.
+        m.x_mm = m.centroid_x_mm;
+        m.y_mm = m.centroid_y_mm;
+        m.diameter_mm = m.visible_diameter_mm;
+        if (m.hidden_share > 0.05 && free_edge.size() >= 12 && m.hidden_share < 0.6) {
+            const cv::RotatedRect e = cv::fitEllipse(free_edge);
+            const double a = 0.5 * e.size.width * sx, b = 0.5 * e.size.height * sy;
+            const double d = 2.0 * std::sqrt(std::max(0.0, a * b));
+            const double ratio = std::max(a, b) / std::max(1e-9, std::min(a, b));
+            // Accept a plausible whole cap: larger than what shows, not wildly so.
+            if (std::isfinite(d) && ratio < 1.6 && d >= m.visible_diameter_mm && d < 1.6 * m.visible_diameter_mm) {
+                m.diameter_mm = d;
+                m.x_mm = raster.x_of(e.center.x);
+                m.y_mm = raster.y_of(e.center.y);
+            }
+        }
+        m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+    }
+    return caps;
+}
+
+// --- the two methods -----------------------------------------------------------
+
+namespace {
+
+cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
+                            const StageHook& hook, Segmentation& out) {
+    const cv::Size size = pre.height.size();
+    const std::vector<cv::Point> markers = depth_peak_markers(pre.height, pre.otsu, mm_per_px, config);
+    out.markers = static_cast<int>(markers.size());
+    if (hook)
+        hook("markers");
+    // The patch holds the largest cap (paper: 23x23 px at 0.925 px/mm).
+    const int radius = std::max(2, static_cast<int>(std::lround(0.5 * config.max_cap_diameter_mm / mm_per_px)));
+    std::vector<InstanceMask> masks;
+    for (const cv::Point& m : markers) {
+        const auto rays = radial_boundary(pre.height, m, radius, config.boundary_directions);
+        const auto points = refine_boundary(rays, m, config.refine_deviation_mm / mm_per_px, config.refine_neighbours,
+                                            config.refine_sigma);
+        if (points.size() < 3) {
+            ++out.rejected;
+            continue;
+        }
+        std::vector<cv::Point> hull;
+        std::vector<cv::Point> ipoints;
+        for (const auto& p : points)
+            ipoints.emplace_back(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)));
+        cv::convexHull(ipoints, hull);
+        const cv::Rect box = cv::boundingRect(hull) & cv::Rect(0, 0, size.width, size.height);
+        if (box.empty()) {
+            ++out.rejected;
+            continue;
+        }
+        InstanceMask im{box, cv::Mat1b::zeros(box.size())};
+        for (auto& p : hull)
+            p -= box.tl();
+        cv::fillConvexPoly(im.mask, hull, 255);
+        // Restricted to the Otsu foreground.
+        im.mask &= pre.otsu(box);
+        masks.push_back(std::move(im));
+    }
+    if (hook)
+        hook("boundaries");
+    cv::Mat1f smoothed;
+    cv::GaussianBlur(pre.height, smoothed, cv::Size(5, 5), 0.0);
+    const int speck_px = static_cast<int>(std::lround(config.speck_area_mm2 / (mm_per_px * mm_per_px)));
+    cv::Mat labels = resolve_overlaps(masks, size, smoothed, std::max(1, speck_px));
+    if (hook)
+        hook("overlaps");
+    return labels;
+}
+
+cv::Mat segment_watershed(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
+                          const StageHook& hook, Segmentation& out) {
+    const cv::Mat1b fg = cap_foreground(pre, mm_per_px, config);
+    if (hook)
+        hook("foreground");
+    cv::Mat1f smoothed;
+    const double sigma_px = config.smooth_sigma_mm / mm_per_px;
+    cv::GaussianBlur(pre.height, smoothed, cv::Size(odd_at_least_3(4.0 * sigma_px), odd_at_least_3(4.0 * sigma_px)),
+                     sigma_px);
+    cv::Mat1i labels = flood_instances(smoothed, fg, config.min_dynamic_mm, &out.markers);
+    if (hook)
+        hook("flood");
+    // Validation: specks, structure, shapes that are not domes.
+    const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
+    int count = clean_labels(labels, min_px);
+    const Raster unit{0, 0, mm_per_px, mm_per_px, labels.cols, labels.rows};
+    const auto caps = measure_caps(labels, pre.height, unit);
+    std::vector<int> keep(static_cast<size_t>(count) + 1, 0);
+    // The outline's height: the median over the label's edge pixels.
+    std::vector<std::vector<float>> edge_heights(static_cast<size_t>(count) + 1);
+    for (int y = 0; y < labels.rows; ++y)
+        for (int x = 0; x < labels.cols; ++x) {
+            const int l = labels(y, x);
+            if (!l)
+                continue;
+            const bool edge = x == 0 || y == 0 || x + 1 == labels.cols || y + 1 == labels.rows ||
+                              labels(y, x - 1) != l || labels(y, x + 1) != l || labels(y - 1, x) != l ||
+                              labels(y + 1, x) != l;
+            if (edge)
+                edge_heights[static_cast<size_t>(l)].push_back(smoothed(y, x));
+        }
+    for (int l = 1; l <= count; ++l) {
+        const CapMeasurement& c = caps[static_cast<size_t>(l - 1)];
+        const double rim = median_of(edge_heights[static_cast<size_t>(l)]);
+        const bool dome = c.height_mm - rim >= config.min_dome_mm;
+        const bool round = c.feret_mm <= config.max_elongation * c.visible_diameter_mm;
+        const bool sized = c.visible_diameter_mm <= 1.5 * config.max_cap_diameter_mm;
+        if (dome && round && sized)
+            keep[static_cast<size_t>(l)] = l;
+        else
+            ++out.rejected;
+    }
+    compact_labels(labels, keep);
+    if (hook)
+        hook("validate");
+    return labels;
+}
+
+} // namespace
+
+Segmentation segment(const cv::Mat& rgb, const cv::Mat& height_mm, const Raster& raster, const SegmentConfig& config,
+                     const StageHook& hook) {
+    check_inputs(rgb, height_mm);
+    Segmentation out;
+    const double mm_per_px = std::sqrt(raster.mm_per_px_x * raster.mm_per_px_y);
+    if (rgb.empty() || !(mm_per_px > 0)) {
+        out.labels = cv::Mat1i::zeros(rgb.size());
+        out.warnings.push_back("empty mosaic: nothing to segment");
+        return out;
+    }
+    const int min_side_px = static_cast<int>(std::ceil(std::sqrt(config.min_cap_area_mm2) / mm_per_px));
+    if (rgb.cols < min_side_px || rgb.rows < min_side_px) {
+        out.labels = cv::Mat1i::zeros(rgb.size());
+        out.warnings.push_back("mosaic of " + std::to_string(rgb.cols) + "x" + std::to_string(rgb.rows) +
+                               " px is smaller than the smallest cap: nothing to segment");
+        return out;
+    }
+    const Preprocessed pre = preprocess(rgb, height_mm, config, &out.warnings);
+    if (hook)
+        hook("preprocess");
+    out.labels = config.method == SegmentMethod::RdGuideNet ? segment_rd_guidenet(pre, mm_per_px, config, hook, out)
+                                                            : segment_watershed(pre, mm_per_px, config, hook, out);
+    out.caps = measure_caps(out.labels, pre.height, raster);
+    if (hook)
+        hook("measure");
+    return out;
+}
+
+} // namespace capwatch::pipeline

@@ -43,6 +43,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.cap_colour_share = s.cap_colour_share;
     c.min_dynamic_mm = s.min_dynamic_mm;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
+    c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;
     c.min_marker_separation_mm = s.min_marker_separation_mm;
     return c;

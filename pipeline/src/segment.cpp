@@ -23,15 +23,6 @@ double median_of(std::vector<float>& v) {
     return *mid;
 }
 
-// Otsu's threshold of the values in `samples` (CV_8U); 0 when there are none.
-double otsu_of(const std::vector<uint8_t>& samples) {
-    if (samples.empty())
-        return 0.0;
-    cv::Mat row(1, static_cast<int>(samples.size()), CV_8UC1, const_cast<uint8_t*>(samples.data()));
-    cv::Mat ignored;
-    return cv::threshold(row, ignored, 0, 255, cv::THRESH_BINARY | cv::THRESH_OTSU);
-}
-
 // --- priority flood ----------------------------------------------------------
 //
 // Hand-written: cv::watershed takes 8-bit 3-channel images only, leaves -1
@@ -371,18 +362,19 @@ std::vector<cv::Point> depth_peak_markers(const cv::Mat1f& height, const cv::Mat
     cv::Mat1f smoothed;
     cv::bilateralFilter(response, smoothed, 5, 2.0, 2.0);
 
-    // High-elevation regions: above Otsu's threshold of the foreground cells' response.
+    // High-elevation regions: cells that stand above the mean response of
+    // a window as wide as the largest cap. (The paper leaves the threshold
+    // open; a global one, Otsu's included, keeps only the tallest caps and
+    // joins touching ones, whose crease lies above it.)
     double hi = 0;
     cv::minMaxLoc(smoothed, nullptr, &hi);
     if (hi <= 0.0)
         return markers;
-    std::vector<uint8_t> samples;
-    for (int j = 0; j < gh; ++j)
-        for (int i = 0; i < gw; ++i)
-            if (cell_fg(j, i) && smoothed(j, i) > 0.0f)
-                samples.push_back(static_cast<uint8_t>(std::clamp(255.0 * smoothed(j, i) / hi, 0.0, 255.0)));
-    const double threshold = otsu_of(samples) * hi / 255.0;
-    cv::Mat1b high = (smoothed > threshold) & (cell_fg > 0);
+    const int cap_cells = odd_at_least_3(0.5 * config.max_cap_diameter_mm / mm_per_px / stride);
+    cv::Mat1f local_mean;
+    cv::boxFilter(smoothed, local_mean, CV_32F, cv::Size(cap_cells, cap_cells), cv::Point(-1, -1), true,
+                  cv::BORDER_REPLICATE);
+    cv::Mat1b high = (smoothed > local_mean) & (cell_fg > 0);
     cv::Mat1i cc;
     const int n = cv::connectedComponents(high, cc, 8, CV_32S);
     std::vector<float> best(static_cast<size_t>(n), -1e9f);
@@ -487,7 +479,8 @@ std::vector<double> ring_gradient_profile(const cv::Mat1f& patch) {
     return g;
 }
 
-std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions) {
+std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions,
+                                         double rise_mm) {
     std::vector<RayBoundary> rays(static_cast<size_t>(std::max(directions, 0)));
     if (height.empty() || radius_px < 2)
         return rays;
@@ -512,16 +505,21 @@ std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point mark
         const double to_ring = 1.0 / std::max(std::abs(dx), std::abs(dy)); // unit ring step along the ray
         std::vector<double> g(static_cast<size_t>(radius_px), 0.0), d(static_cast<size_t>(radius_px), 0.0);
         int last = 0;
-        double lowest = 1e9;
+        double start = -1.0, lowest = 1e9;
         for (int r = 1; r < radius_px; ++r) {
             const int x = c.x + static_cast<int>(std::lround(r * dx * to_ring));
             const int y = c.y + static_cast<int>(std::lround(r * dy * to_ring));
             d[static_cast<size_t>(r)] = patch(y, x);
             g[static_cast<size_t>(r)] = outward_gradient(patch, c, x, y);
             last = r;
+            if (start < 0)
+                start = patch(y, x);
             lowest = std::min(lowest, static_cast<double>(patch(y, x)));
-            // Fig. 7: the depth rises again past the valley: a touching neighbour.
-            if ((patch(y, x) - lowest) * span_mm > 1.0)
+            // Fig. 7: past the descent the depth rises again: a touching
+            // neighbour. (Near the marker the ray may climb to the true top
+            // first; that is not a neighbour.)
+            const bool descended = (start - lowest) * span_mm > 2.0 * rise_mm;
+            if (descended && (patch(y, x) - lowest) * span_mm > rise_mm)
                 break;
         }
         // Pass (a): the two steepest descents (local maxima of g) before the stop.
@@ -657,10 +655,15 @@ cv::Mat resolve_overlaps(const std::vector<InstanceMask>& masks, cv::Size size, 
 
 // --- our method --------------------------------------------------------------
 
-cv::Mat1b structure_mask(const cv::Mat1f& height, double mm_per_px, const SegmentConfig& config) {
-    cv::Mat1b structure = cv::Mat1b::zeros(height.size());
-    if (height.empty())
+cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const SegmentConfig& config) {
+    cv::Mat1b structure = cv::Mat1b::zeros(raw_height.size());
+    if (raw_height.empty())
         return structure;
+    // Level is judged on smoothed heights: stereo noise of a few tenths of
+    // a millimetre per pixel would break every run.
+    cv::Mat1f height;
+    const double sigma_px = 1.5 / mm_per_px;
+    cv::GaussianBlur(raw_height, height, cv::Size(odd_at_least_3(4 * sigma_px), odd_at_least_3(4 * sigma_px)), sigma_px);
     // Rims and walls are long and level; a row of caps rises and falls.
     // A pixel is level along x (or y) when the height 2 px either side
     // differs by less than the level step; runs of tall level pixels longer
@@ -733,7 +736,7 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
     return fg;
 }
 
-cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, double min_dynamic_mm, int* markers) {
+cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const SegmentConfig& config, int* markers) {
     cv::Mat1i labels = cv::Mat1i::zeros(height.size());
     if (markers)
         *markers = 0;
@@ -779,10 +782,57 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, double m
         const int a = uf.find(static_cast<int>(key >> 32)), b = uf.find(static_cast<int>(key & 0xffffffffu));
         if (a == b)
             continue;
-        if (std::min(peak[static_cast<size_t>(a)], peak[static_cast<size_t>(b)]) - s < min_dynamic_mm) {
+        if (std::min(peak[static_cast<size_t>(a)], peak[static_cast<size_t>(b)]) - s < config.min_dynamic_mm) {
             const int keep = peak[static_cast<size_t>(a)] >= peak[static_cast<size_t>(b)] ? a : b;
             const int gone = keep == a ? b : a;
             uf.parent[static_cast<size_t>(gone)] = keep;
+        }
+    }
+    // Second pass, by shape: of two basins whose dynamic is still modest,
+    // a union that is one disc is one cap with a bump of depth noise on its
+    // side; two touching caps leave a waist (lower solidity).
+    if (config.shape_dynamic_mm > config.min_dynamic_mm) {
+        std::vector<std::vector<int>> pixels(static_cast<size_t>(next) + 1);
+        const int* lab = labels.ptr<int>(0);
+        for (int i = 0, n = labels.rows * labels.cols; i < n; ++i)
+            if (lab[i] > 0)
+                pixels[static_cast<size_t>(uf.find(lab[i]))].push_back(i);
+        const int w = labels.cols;
+        auto solidity_of_union = [&](const std::vector<int>& a, const std::vector<int>& b) {
+            int x0 = INT32_MAX, y0 = INT32_MAX, x1 = -1, y1 = -1;
+            for (const auto* list : {&a, &b})
+                for (const int i : *list) {
+                    x0 = std::min(x0, i % w);
+                    x1 = std::max(x1, i % w);
+                    y0 = std::min(y0, i / w);
+                    y1 = std::max(y1, i / w);
+                }
+            cv::Mat1b m = cv::Mat1b::zeros(y1 - y0 + 3, x1 - x0 + 3);
+            for (const auto* list : {&a, &b})
+                for (const int i : *list)
+                    m(i / w - y0 + 1, i % w - x0 + 1) = 255;
+            std::vector<std::vector<cv::Point>> contours;
+            cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+            if (contours.size() != 1)
+                return 0.0; // not even connected as one piece
+            std::vector<cv::Point> hull;
+            cv::convexHull(contours[0], hull);
+            const double hull_area = cv::contourArea(hull);
+            return hull_area > 0 ? cv::contourArea(contours[0]) / hull_area : 0.0;
+        };
+        for (const auto& [s, key] : order) {
+            const int a = uf.find(static_cast<int>(key >> 32)), b = uf.find(static_cast<int>(key & 0xffffffffu));
+            if (a == b)
+                continue;
+            const auto ua = static_cast<size_t>(a), ub = static_cast<size_t>(b);
+            if (std::min(peak[ua], peak[ub]) - s >= config.shape_dynamic_mm)
+                continue;
+            if (solidity_of_union(pixels[ua], pixels[ub]) < config.merge_solidity)
+                continue;
+            const size_t keep = peak[ua] >= peak[ub] ? ua : ub, gone = keep == ua ? ub : ua;
+            uf.parent[gone] = static_cast<int>(keep);
+            pixels[keep].insert(pixels[keep].end(), pixels[gone].begin(), pixels[gone].end());
+            pixels[gone].clear();
         }
     }
     std::vector<int> root(static_cast<size_t>(next) + 1, 0);
@@ -912,7 +962,10 @@ namespace {
 cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
                             const StageHook& hook, Segmentation& out) {
     const cv::Size size = pre.height.size();
-    const std::vector<cv::Point> markers = depth_peak_markers(pre.height, pre.otsu, mm_per_px, config);
+    // Sec. 2.3.1: every background pixel takes the background's level.
+    cv::Mat1f height = cv::Mat1f::zeros(size);
+    pre.height.copyTo(height, pre.otsu);
+    const std::vector<cv::Point> markers = depth_peak_markers(height, pre.otsu, mm_per_px, config);
     out.markers = static_cast<int>(markers.size());
     if (hook)
         hook("markers");
@@ -920,7 +973,7 @@ cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const Seg
     const int radius = std::max(2, static_cast<int>(std::lround(0.5 * config.max_cap_diameter_mm / mm_per_px)));
     std::vector<InstanceMask> masks;
     for (const cv::Point& m : markers) {
-        const auto rays = radial_boundary(pre.height, m, radius, config.boundary_directions);
+        const auto rays = radial_boundary(height, m, radius, config.boundary_directions, config.boundary_rise_mm);
         const auto points = refine_boundary(rays, m, config.refine_deviation_mm / mm_per_px, config.refine_neighbours,
                                             config.refine_sigma);
         if (points.size() < 3) {
@@ -948,7 +1001,7 @@ cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const Seg
     if (hook)
         hook("boundaries");
     cv::Mat1f smoothed;
-    cv::GaussianBlur(pre.height, smoothed, cv::Size(5, 5), 0.0);
+    cv::GaussianBlur(height, smoothed, cv::Size(5, 5), 0.0);
     const int speck_px = static_cast<int>(std::lround(config.speck_area_mm2 / (mm_per_px * mm_per_px)));
     cv::Mat labels = resolve_overlaps(masks, size, smoothed, std::max(1, speck_px));
     if (hook)
@@ -965,7 +1018,16 @@ cv::Mat segment_watershed(const Preprocessed& pre, double mm_per_px, const Segme
     const double sigma_px = config.smooth_sigma_mm / mm_per_px;
     cv::GaussianBlur(pre.height, smoothed, cv::Size(odd_at_least_3(4.0 * sigma_px), odd_at_least_3(4.0 * sigma_px)),
                      sigma_px);
-    cv::Mat1i labels = flood_instances(smoothed, fg, config.min_dynamic_mm, &out.markers);
+    // The flood runs on height plus distance to the foreground's edge: a
+    // cap's centre is both its top and its innermost point, so the sum keeps
+    // one peak per cap where correlated depth noise puts bumps on its dome,
+    // and both terms dip at the crease or waist between touching caps.
+    if (config.edge_distance_weight > 0) {
+        cv::Mat1f dist;
+        cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+        smoothed += dist * (config.edge_distance_weight * mm_per_px);
+    }
+    cv::Mat1i labels = flood_instances(smoothed, fg, config, &out.markers);
     if (hook)
         hook("flood");
     // Validation: specks, structure, shapes that are not domes.

@@ -67,6 +67,7 @@ struct SegmentSettings {
     double cap_colour_share = 0.22;
     double min_dynamic_mm = 1.5;
     double smooth_sigma_mm = 1.0;
+    double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;
     double min_marker_separation_mm = 19.5; // rd-guidenet
 };

@@ -69,6 +69,9 @@ struct SegmentConfig {
                                          //   outline's missed and extra pixels; Otsu cuts into the
                                          //   shaded sides and misses 16 % of cap pixels)
     double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
+    double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge
+    double shape_dynamic_mm = 4.0;       // up to this dynamic, two basins whose union is one disc merge
+    double merge_solidity = 0.96;        //   (area over convex hull: a disc ~0.975, touching caps 0.92-0.955)
     double min_dome_mm = 1.5;            // an instance's top stands this far above its outline
     double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
     double structure_level_mm = 1.5;     //   ("level": height changes less than this per ~3 mm)
@@ -150,8 +153,10 @@ struct RayBoundary {
 
 // Paper Sec. 2.3.3: along each of `directions` rays from `marker`, the outward
 // gradient of the normalised patch; the boundary is the steepest descent, the
-// search stopping where the depth starts rising again (a touching neighbour).
-std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions);
+// search stopping where the depth, having descended, rises `rise_mm` again
+// (a touching neighbour).
+std::vector<RayBoundary> radial_boundary(const cv::Mat1f& height, cv::Point marker, int radius_px, int directions,
+                                         double rise_mm = 1.0);
 
 // Refinement passes (b) and (c) of Sec. 2.3.3 on the rays of pass (a): a
 // radius farther than `deviation_px` from the mean of its `neighbours`
@@ -182,8 +187,11 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
 cv::Mat1b structure_mask(const cv::Mat1f& height, double mm_per_px, const SegmentConfig& config);
 
 // Height-ordered flood from the local maxima of `height` inside `mask`,
-// merging basins whose dynamic is under `min_dynamic_mm`. CV_32S labels 1..N.
-cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, double min_dynamic_mm, int* markers = nullptr);
+// merging basins whose dynamic is under `min_dynamic_mm`, and those under
+// `shape_dynamic_mm` whose union is a disc (solidity `merge_solidity`).
+// CV_32S labels 1..N.
+cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const SegmentConfig& config,
+                        int* markers = nullptr);
 
 // Measurements of every label 1..max of `labels` (CV_32S); `height` as from
 // preprocess(). Labels with no pixels get area 0.

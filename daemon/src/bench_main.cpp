@@ -4,6 +4,8 @@
 #include "capwatch/daemon/commands.h"
 #include "capwatch/daemon/config.h"
 #include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/process_scan.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/stitch_check.h"
 
@@ -12,6 +14,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -75,6 +78,73 @@ void report_accuracy(const char* title, const app::StitchAccuracy& a) {
                 "", 100.0 * a.casing_clear_height_share(), 100.0 * a.casing_bright_share(), a.casing_clear_pixels);
 }
 
+// Segmentation figures of one method over the bench's scans.
+struct SegmentFigures {
+    app::EvalSummary accuracy;
+    std::vector<double> total_ms;
+    std::vector<std::pair<std::string, std::vector<double>>> stage_ms; // in stage order
+    std::vector<double> caps;
+
+    void add_stage(const std::string& name, double ms) {
+        for (auto& [n, v] : stage_ms)
+            if (n == name) {
+                v.push_back(ms);
+                return;
+            }
+        stage_ms.push_back({name, {ms}});
+    }
+};
+
+// Times one segmentation with its stages (the hook reads the clock; the
+// pipeline does not).
+pipeline::Segmentation timed_segment(const pipeline::Mosaic& mosaic, const pipeline::SegmentConfig& config,
+                                     SegmentFigures* figures) {
+    auto last = Clock::now();
+    const auto t0 = last;
+    const pipeline::StageHook hook = [&](std::string_view stage) {
+        const auto now = Clock::now();
+        if (figures)
+            figures->add_stage(std::string(stage), std::chrono::duration<double, std::milli>(now - last).count());
+        last = now;
+    };
+    pipeline::Segmentation seg = pipeline::segment(mosaic.rgb, mosaic.height_mm, mosaic.raster, config, hook);
+    if (figures)
+        figures->total_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+    return seg;
+}
+
+storage::ScanExport export_of(const pipeline::Mosaic& mosaic, const pipeline::Segmentation& seg,
+                              const std::string& scan_id) {
+    storage::ScanExport e;
+    e.scan_id = scan_id;
+    e.raster = app::to_storage(mosaic.raster);
+    for (const auto& c : seg.caps)
+        e.mushrooms.push_back(app::to_export(c, c.label));
+    seg.labels.convertTo(e.labels, CV_16U);
+    return e;
+}
+
+void report_segmentation(const char* name, const SegmentFigures& f) {
+    const auto& a = f.accuracy;
+    std::printf("  %-12s F1 %.4f @IoU0.5, %.4f @IoU0.7 | pixels P %.4f R %.4f F1 %.4f | MAE diameter %.2f, "
+                "height %.2f, centre %.2f mm | %.0f caps/scan, FP %ld, FN %ld\n",
+                name, a.at50.f1(), a.at70.f1(), a.pixels.precision(), a.pixels.recall(), a.pixels.f1(),
+                app::EvalSummary::mae(a.diameter_error_mm), app::EvalSummary::mae(a.height_error_mm),
+                app::EvalSummary::mae(a.centroid_error_mm), median(f.caps), a.at50.fp, a.at50.fn);
+    std::string stages;
+    for (const auto& [n, v] : f.stage_ms) {
+        char buf[64];
+        std::snprintf(buf, sizeof buf, "%s%s %.1f", stages.empty() ? "" : ", ", n.c_str(), median(v));
+        stages += buf;
+    }
+    const double ms = median(f.total_ms);
+    constexpr double kPaperPythonMs = 29.0 * 60.0 * 1000.0; // the paper's Python, per mosaic
+    constexpr double kYoloByteTrackMs = 115.0;              // YOLOv8-seg + ByteTrack, per image
+    std::printf("  %-12s %.1f ms per mosaic on one core (%s); %.0fx faster than the paper's Python (29 min), "
+                "%.1fx YOLOv8-seg + ByteTrack (115 ms)\n",
+                "", ms, stages.c_str(), kPaperPythonMs / ms, kYoloByteTrackMs / ms);
+}
+
 } // namespace
 
 int main(int argc, char** argv) {
@@ -103,6 +173,11 @@ int main(int argc, char** argv) {
         const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
         app::StitchAccuracy ortho_acc, paper_acc;
         std::vector<double> ortho_ms, paper_ms, render_ms;
+        SegmentFigures ours, paper_segment;
+        cv::Size mosaic_size;
+        const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment);
+        pipeline::SegmentConfig paper_config = ours_config;
+        paper_config.method = pipeline::SegmentMethod::RdGuideNet;
         for (int k = 0; k < scans; ++k) {
             cv::setNumThreads(0);
             app::SimulatedScan scan;
@@ -119,6 +194,19 @@ int main(int argc, char** argv) {
                     times.push_back(time_ms([&] { mosaic = pipeline::stitch(frames, camera, region, sc); }));
                 const auto acc = app::check_stitch(sim.model(), scan, mosaic, camera);
                 (method == pipeline::StitchMethod::Orthographic ? ortho_acc : paper_acc).add(acc);
+                if (method != pipeline::StitchMethod::Orthographic)
+                    continue;
+                // Both segmentation methods on the orthographic mosaic.
+                mosaic_size = mosaic.rgb.size();
+                const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
+                for (SegmentFigures* f : {&ours, &paper_segment}) {
+                    const auto& seg_config = f == &ours ? ours_config : paper_config;
+                    pipeline::Segmentation seg = timed_segment(mosaic, seg_config, nullptr); // warm-up
+                    for (int r = 0; r < n; ++r)
+                        seg = timed_segment(mosaic, seg_config, f);
+                    f->caps.push_back(static_cast<double>(seg.caps.size()));
+                    f->accuracy.add(app::score_scan(truth, export_of(mosaic, seg, storage::scan_id_of(k + 1))));
+                }
             }
         }
         std::printf("scenario %s, seed %lld, %d scans (bed time 30 h + 4 h steps):\n", name.c_str(),
@@ -130,6 +218,10 @@ int main(int argc, char** argv) {
                     std::max(1u, std::thread::hardware_concurrency()));
         report_accuracy("orthographic", ortho_acc);
         report_accuracy("row-append", paper_acc);
+        std::printf("  segmentation of the orthographic mosaic (%dx%d px), scored against the simulator's truth:\n",
+                    mosaic_size.width, mosaic_size.height);
+        report_segmentation("watershed", ours);
+        report_segmentation("rd-guidenet", paper_segment);
         std::printf("\n");
     }
 

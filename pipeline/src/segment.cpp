@@ -100,25 +100,32 @@ struct UnionFind {
     }
 };
 
-// Renumbers labels to 1..N in order of first appearance; returns N.
+// Renumbers labels (through `map_in` when given: label -> new value, <= 0
+// drops it) to 1..N, keeping their order; returns N.
 int compact_labels(cv::Mat1i& labels, const std::vector<int>& map_in = {}) {
-    std::unordered_map<int, int> remap;
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    const auto top = static_cast<size_t>(std::max(0.0, hi));
+    std::vector<int> mapped(top + 1, 0);
+    for (size_t l = 1; l <= top; ++l)
+        mapped[l] = map_in.empty() ? static_cast<int>(l) : map_in[l];
+    int mapped_top = 0;
+    for (const int m : mapped)
+        mapped_top = std::max(mapped_top, m);
+    std::vector<int> used(static_cast<size_t>(mapped_top) + 1, 0);
+    for (int y = 0; y < labels.rows; ++y) {
+        const int* row = labels.ptr<int>(y);
+        for (int x = 0; x < labels.cols; ++x)
+            if (row[x] > 0 && mapped[static_cast<size_t>(row[x])] > 0)
+                used[static_cast<size_t>(mapped[static_cast<size_t>(row[x])])] = 1;
+    }
     int next = 0;
+    for (int& u : used)
+        u = u ? ++next : 0;
     for (int y = 0; y < labels.rows; ++y) {
         int* row = labels.ptr<int>(y);
-        for (int x = 0; x < labels.cols; ++x) {
-            int l = row[x];
-            if (l > 0 && !map_in.empty())
-                l = map_in[static_cast<size_t>(l)];
-            if (l <= 0) {
-                row[x] = 0;
-                continue;
-            }
-            auto [it, fresh] = remap.try_emplace(l, next + 1);
-            if (fresh)
-                ++next;
-            row[x] = it->second;
-        }
+        for (int x = 0; x < labels.cols; ++x)
+            row[x] = row[x] > 0 ? used[static_cast<size_t>(std::max(0, mapped[static_cast<size_t>(row[x])]))] : 0;
     }
     return next;
 }
@@ -253,11 +260,17 @@ Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const Segm
 
     // The casing plane: background pixels near the casing's median level,
     // fitted by least squares (a tilted rail or camera shows as a slope).
+    // Every 3rd pixel each way is plenty for three parameters.
+    constexpr int kStep = 3;
     std::vector<float> bg;
-    for (int y = 0; y < size.height; y += 2)
-        for (int x = 0; x < size.width; x += 2)
-            if (pre.valid(y, x) && !pre.otsu(y, x))
-                bg.push_back(height_mm.at<float>(y, x));
+    for (int y = 0; y < size.height; y += kStep) {
+        const float* h = height_mm.ptr<float>(y);
+        const uint8_t* v = pre.valid.ptr<uint8_t>(y);
+        const uint8_t* o = pre.otsu.ptr<uint8_t>(y);
+        for (int x = 0; x < size.width; x += kStep)
+            if (v[x] && !o[x])
+                bg.push_back(h[x]);
+    }
     const double level = median_of(bg);
     // Least squares, then twice more on the pixels near the last fit: the
     // background also holds shaded cap sides, clumps and rims, which would
@@ -266,23 +279,32 @@ Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const Segm
     double band = config.casing_band_mm;
     bool fitted = false;
     for (int pass = 0; pass < 3; ++pass, band = 3.0) {
-        cv::Matx33d ata = cv::Matx33d::zeros();
-        cv::Vec3d atb(0, 0, 0);
-        int samples = 0;
-        for (int y = 0; y < size.height; y += 2)
-            for (int x = 0; x < size.width; x += 2) {
-                const float h = height_mm.at<float>(y, x);
-                if (!pre.valid(y, x) || pre.otsu(y, x) || std::abs(h - (plane[0] + plane[1] * x + plane[2] * y)) > band)
+        double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, sh = 0, sxh = 0, syh = 0;
+        for (int y = 0; y < size.height; y += kStep) {
+            const float* hr = height_mm.ptr<float>(y);
+            const uint8_t* v = pre.valid.ptr<uint8_t>(y);
+            const uint8_t* o = pre.otsu.ptr<uint8_t>(y);
+            const double row_level = plane[0] + plane[2] * y;
+            for (int x = 0; x < size.width; x += kStep) {
+                const double h = hr[x];
+                if (!v[x] || o[x] || std::abs(h - (row_level + plane[1] * x)) > band)
                     continue;
-                const cv::Vec3d a(1.0, x, y);
-                ata += a * a.t();
-                atb += a * static_cast<double>(h);
-                ++samples;
+                n += 1;
+                sx += x;
+                sy += y;
+                sxx += double(x) * x;
+                sxy += double(x) * y;
+                syy += double(y) * y;
+                sh += h;
+                sxh += x * h;
+                syh += y * h;
             }
-        if (samples < 50 || cv::determinant(ata) <= 1e-9)
+        }
+        const cv::Matx33d ata(n, sx, sy, sx, sxx, sxy, sy, sxy, syy);
+        if (n < 50 || cv::determinant(ata) <= 1e-9)
             break;
-        cv::solve(ata, atb, plane, cv::DECOMP_CHOLESKY);
-        pre.casing_samples = samples;
+        cv::solve(ata, cv::Vec3d(sh, sxh, syh), plane, cv::DECOMP_CHOLESKY);
+        pre.casing_samples = static_cast<int>(n);
         fitted = true;
     }
     if (fitted) {
@@ -294,39 +316,42 @@ Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const Segm
 
     // Heights above the plane. Background pixels take the plane's level (the
     // paper's homogenisation); unknown pixels inside the foreground take the
-    // mean of known neighbours, and stay 0 where none are near.
+    // mean of known neighbours within 2 px, and stay 0 where none are near.
     const cv::Vec3d p = pre.casing_plane;
-    cv::Mat1f known = cv::Mat1f::zeros(size), weight = cv::Mat1f::zeros(size);
     for (int y = 0; y < size.height; ++y) {
         const float* h = height_mm.ptr<float>(y);
-        for (int x = 0; x < size.width; ++x) {
-            if (!pre.valid(y, x))
-                continue;
-            const auto rel = static_cast<float>(h[x] - (p[0] + p[1] * x + p[2] * y));
-            known(y, x) = rel;
-            weight(y, x) = 1.0f;
-        }
+        const uint8_t* v = pre.valid.ptr<uint8_t>(y);
+        float* out = pre.height.ptr<float>(y);
+        const double row_level = p[0] + p[2] * y;
+        for (int x = 0; x < size.width; ++x)
+            if (v[x])
+                out[x] = static_cast<float>(h[x] - (row_level + p[1] * x));
     }
-    pre.height = known.clone();
-    cv::Mat1f sum, wsum;
-    const int k = odd_at_least_3(5.0);
-    cv::boxFilter(known, sum, CV_32F, cv::Size(k, k), cv::Point(-1, -1), false);
-    cv::boxFilter(weight, wsum, CV_32F, cv::Size(k, k), cv::Point(-1, -1), false);
     for (int y = 0; y < size.height; ++y)
         for (int x = 0; x < size.width; ++x) {
-            if (!pre.otsu(y, x))
+            if (pre.valid(y, x) || !pre.otsu(y, x))
                 continue;
-            if (!pre.valid(y, x) && wsum(y, x) > 0.5f)
-                pre.height(y, x) = sum(y, x) / wsum(y, x);
+            double sum = 0;
+            int count = 0;
+            for (int dy = -2; dy <= 2; ++dy)
+                for (int dx = -2; dx <= 2; ++dx) {
+                    const int qx = x + dx, qy = y + dy;
+                    if (qx >= 0 && qy >= 0 && qx < size.width && qy < size.height && pre.valid(qy, qx)) {
+                        sum += pre.height(qy, qx);
+                        ++count;
+                    }
+                }
+            if (count)
+                pre.height(y, x) = static_cast<float>(sum / count);
         }
 
     // Luminance of the casing and of what stands tall, for our colour test.
     std::vector<float> casing_gray, tall_gray;
-    for (int y = 0; y < size.height; y += 2)
-        for (int x = 0; x < size.width; x += 2) {
+    for (int y = 0; y < size.height; y += kStep)
+        for (int x = 0; x < size.width; x += kStep) {
             if (!pre.valid(y, x))
                 continue;
-            const float h = known(y, x);
+            const float h = pre.height(y, x);
             if (std::abs(h) < 2.0f)
                 casing_gray.push_back(pre.gray(y, x));
             else if (h > 8.0f && h < 200.0f)
@@ -683,10 +708,37 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
             level_x(y, x) = std::abs(l - v) < level && std::abs(r - v) < level ? 255 : 0;
             level_y(y, x) = std::abs(u - v) < level && std::abs(d - v) < level ? 255 : 0;
         }
-    cv::Mat1b along_x, along_y;
-    cv::morphologyEx(level_x, along_x, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, {run, 1}));
-    cv::morphologyEx(level_y, along_y, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_RECT, {1, run}));
-    structure = along_x | along_y;
+    // Runs of `run` or more: an opening by a line, in one pass per row
+    // (cv::morphologyEx costs O(run) per pixel).
+    for (int y = 0; y < h; ++y) {
+        const uint8_t* row = level_x.ptr<uint8_t>(y);
+        for (int x = 0; x < w;) {
+            if (!row[x]) {
+                ++x;
+                continue;
+            }
+            int end = x;
+            while (end < w && row[end])
+                ++end;
+            if (end - x >= run)
+                std::fill(structure.ptr<uint8_t>(y) + x, structure.ptr<uint8_t>(y) + end, uint8_t(255));
+            x = end;
+        }
+    }
+    std::vector<int> run_start(static_cast<size_t>(w), -1);
+    for (int y = 0; y <= h; ++y)
+        for (int x = 0; x < w; ++x) {
+            const bool on = y < h && level_y(y, x);
+            int& start = run_start[static_cast<size_t>(x)];
+            if (on && start < 0)
+                start = y;
+            if (!on && start >= 0) {
+                if (y - start >= run)
+                    for (int k = start; k < y; ++k)
+                        structure(k, x) = 255;
+                start = -1;
+            }
+        }
     if (cv::countNonZero(structure) == 0)
         return structure;
     // The whole of a rim: the tall surface at the runs' own level that is
@@ -699,21 +751,27 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
                 levels.push_back(height(y, x));
     const float rim_level = static_cast<float>(median_of(levels));
     const float band = 3.0f * level + 1.0f;
-    cv::Mat1b at_level(height.size());
-    for (int y = 0; y < h; ++y)
-        for (int x = 0; x < w; ++x)
-            at_level(y, x) = std::abs(height(y, x) - rim_level) < band ? 255 : 0;
-    cv::Mat1i cc;
-    const int n = cv::connectedComponents(at_level, cc, 8, CV_32S);
-    std::vector<uint8_t> touches(static_cast<size_t>(n), 0);
+    std::vector<int> queue;
     for (int y = 0; y < h; ++y)
         for (int x = 0; x < w; ++x)
             if (structure(y, x))
-                touches[static_cast<size_t>(cc(y, x))] = 1;
-    for (int y = 0; y < h; ++y)
-        for (int x = 0; x < w; ++x)
-            if (const int c = cc(y, x); c > 0 && touches[static_cast<size_t>(c)])
-                structure(y, x) = 255;
+                queue.push_back(y * w + x);
+    const float* hp = height.ptr<float>(0);
+    uint8_t* sp = structure.ptr<uint8_t>(0);
+    for (size_t k = 0; k < queue.size(); ++k) {
+        const int i = queue[k], x = i % w, y = i / w;
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx) {
+                const int qx = x + dx, qy = y + dy;
+                if (qx < 0 || qy < 0 || qx >= w || qy >= h)
+                    continue;
+                const int q = qy * w + qx;
+                if (!sp[q] && std::abs(hp[q] - rim_level) < band) {
+                    sp[q] = 255;
+                    queue.push_back(q);
+                }
+            }
+    }
     // Its walls: a couple of millimetres either side.
     const int grow = odd_at_least_3(4.0 / mm_per_px);
     cv::dilate(structure, structure, cv::getStructuringElement(cv::MORPH_RECT, {grow, grow}));
@@ -733,6 +791,11 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
     fg.setTo(0, structure);
     // Lone bright specks and one-pixel spurs are not caps.
     cv::morphologyEx(fg, fg, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+    // Holes (a dark fleck, a pixel without depth inside a cap) belong to it.
+    cv::Mat1b outside;
+    cv::copyMakeBorder(fg, outside, 1, 1, 1, 1, cv::BORDER_CONSTANT, 0);
+    cv::floodFill(outside, cv::Point(0, 0), 255);
+    fg |= ~outside(cv::Rect(1, 1, fg.cols, fg.rows));
     return fg;
 }
 
@@ -1009,8 +1072,8 @@ cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const Seg
     return labels;
 }
 
-cv::Mat segment_watershed(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
-                          const StageHook& hook, Segmentation& out) {
+cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double mm_per_px,
+                          const SegmentConfig& config, const StageHook& hook, Segmentation& out) {
     const cv::Mat1b fg = cap_foreground(pre, mm_per_px, config);
     if (hook)
         hook("foreground");
@@ -1030,11 +1093,19 @@ cv::Mat segment_watershed(const Preprocessed& pre, double mm_per_px, const Segme
     cv::Mat1i labels = flood_instances(smoothed, fg, config, &out.markers);
     if (hook)
         hook("flood");
-    // Validation: specks, structure, shapes that are not domes.
+    // Validation: specks, then shapes that are not domes. (The flood's
+    // basins are connected by construction, and the foreground has no holes.)
     const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
-    int count = clean_labels(labels, min_px);
-    const Raster unit{0, 0, mm_per_px, mm_per_px, labels.cols, labels.rows};
-    const auto caps = measure_caps(labels, pre.height, unit);
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    std::vector<int> area(static_cast<size_t>(hi) + 1, 0);
+    for (int y = 0; y < labels.rows; ++y) {
+        const int* row = labels.ptr<int>(y);
+        for (int x = 0; x < labels.cols; ++x)
+            ++area[static_cast<size_t>(row[x])];
+    }
+    const int count = static_cast<int>(hi);
+    std::vector<CapMeasurement> caps = measure_caps(labels, pre.height, raster);
     std::vector<int> keep(static_cast<size_t>(count) + 1, 0);
     // The outline's height: the median over the label's edge pixels.
     std::vector<std::vector<float>> edge_heights(static_cast<size_t>(count) + 1);
@@ -1047,18 +1118,25 @@ cv::Mat segment_watershed(const Preprocessed& pre, double mm_per_px, const Segme
                               labels(y, x - 1) != l || labels(y, x + 1) != l || labels(y - 1, x) != l ||
                               labels(y + 1, x) != l;
             if (edge)
-                edge_heights[static_cast<size_t>(l)].push_back(smoothed(y, x));
+                edge_heights[static_cast<size_t>(l)].push_back(pre.height(y, x));
         }
     for (int l = 1; l <= count; ++l) {
-        const CapMeasurement& c = caps[static_cast<size_t>(l - 1)];
+        CapMeasurement& c = caps[static_cast<size_t>(l - 1)];
+        if (c.area_px < min_px) {
+            out.rejected += c.area_px > 0;
+            continue;
+        }
         const double rim = median_of(edge_heights[static_cast<size_t>(l)]);
         const bool dome = c.height_mm - rim >= config.min_dome_mm;
         const bool round = c.feret_mm <= config.max_elongation * c.visible_diameter_mm;
         const bool sized = c.visible_diameter_mm <= 1.5 * config.max_cap_diameter_mm;
-        if (dome && round && sized)
+        if (dome && round && sized) {
             keep[static_cast<size_t>(l)] = l;
-        else
+            c.label = static_cast<int>(out.caps.size()) + 1;
+            out.caps.push_back(c);
+        } else {
             ++out.rejected;
+        }
     }
     compact_labels(labels, keep);
     if (hook)
@@ -1088,11 +1166,14 @@ Segmentation segment(const cv::Mat& rgb, const cv::Mat& height_mm, const Raster&
     const Preprocessed pre = preprocess(rgb, height_mm, config, &out.warnings);
     if (hook)
         hook("preprocess");
-    out.labels = config.method == SegmentMethod::RdGuideNet ? segment_rd_guidenet(pre, mm_per_px, config, hook, out)
-                                                            : segment_watershed(pre, mm_per_px, config, hook, out);
-    out.caps = measure_caps(out.labels, pre.height, raster);
-    if (hook)
-        hook("measure");
+    if (config.method == SegmentMethod::RdGuideNet) {
+        out.labels = segment_rd_guidenet(pre, mm_per_px, config, hook, out);
+        out.caps = measure_caps(out.labels, pre.height, raster);
+        if (hook)
+            hook("measure");
+    } else {
+        out.labels = segment_watershed(pre, raster, mm_per_px, config, hook, out); // measures as it validates
+    }
     return out;
 }
 

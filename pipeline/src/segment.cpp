@@ -791,11 +791,22 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
     fg.setTo(0, structure);
     // Lone bright specks and one-pixel spurs are not caps.
     cv::morphologyEx(fg, fg, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
-    // Holes (a dark fleck, a pixel without depth inside a cap) belong to it.
+    // Small holes (a dark fleck, pixels without depth inside a cap) belong
+    // to it; a larger one is casing enclosed by a ring of caps.
     cv::Mat1b outside;
     cv::copyMakeBorder(fg, outside, 1, 1, 1, 1, cv::BORDER_CONSTANT, 0);
     cv::floodFill(outside, cv::Point(0, 0), 255);
-    fg |= ~outside(cv::Rect(1, 1, fg.cols, fg.rows));
+    const cv::Mat1b holes = ~outside(cv::Rect(1, 1, fg.cols, fg.rows));
+    if (cv::countNonZero(holes) > 0) {
+        cv::Mat1i cc;
+        cv::Mat stats, centroids;
+        const int n = cv::connectedComponentsWithStats(holes, cc, stats, centroids, 4, CV_32S);
+        const double max_hole_px = config.max_hole_mm2 / (mm_per_px * mm_per_px);
+        for (int y = 0; y < fg.rows; ++y)
+            for (int x = 0; x < fg.cols; ++x)
+                if (const int c = cc(y, x); c > 0 && c < n && stats.at<int>(c, cv::CC_STAT_AREA) <= max_hole_px)
+                    fg(y, x) = 255;
+    }
     return fg;
 }
 

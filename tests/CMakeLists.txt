@@ -32,7 +32,8 @@ capwatch_add_test(test_storage
   SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp
   LIBS capwatch::storage)
 capwatch_add_test(test_pipeline
-  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp
+  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
+          pipeline/test_segment_input.cpp
   LIBS capwatch::pipeline)
 capwatch_add_test(test_drivers
   SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp

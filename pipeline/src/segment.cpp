@@ -399,7 +399,8 @@ std::vector<cv::Point> depth_peak_markers(const cv::Mat1f& height, const cv::Mat
     cv::Mat1f local_mean;
     cv::boxFilter(smoothed, local_mean, CV_32F, cv::Size(cap_cells, cap_cells), cv::Point(-1, -1), true,
                   cv::BORDER_REPLICATE);
-    cv::Mat1b high = (smoothed > local_mean) & (cell_fg > 0);
+    // ... and above the casing: a lime speck is bright but not a cap.
+    cv::Mat1b high = (smoothed > local_mean) & (smoothed > config.min_cap_edge_mm) & (cell_fg > 0);
     cv::Mat1i cc;
     const int n = cv::connectedComponents(high, cc, 8, CV_32S);
     std::vector<float> best(static_cast<size_t>(n), -1e9f);
@@ -686,9 +687,11 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
         return structure;
     // Level is judged on smoothed heights: stereo noise of a few tenths of
     // a millimetre per pixel would break every run.
-    cv::Mat1f height;
+    // Below the casing (the floor beside a bin) counts as casing, or the
+    // blur would drag a rim's top down toward the floor 300 mm below.
+    cv::Mat1f height = cv::max(raw_height, 0.0f);
     const double sigma_px = 1.5 / mm_per_px;
-    cv::GaussianBlur(raw_height, height, cv::Size(odd_at_least_3(4 * sigma_px), odd_at_least_3(4 * sigma_px)), sigma_px);
+    cv::GaussianBlur(height, height, cv::Size(odd_at_least_3(4 * sigma_px), odd_at_least_3(4 * sigma_px)), sigma_px);
     // Rims and walls are long and level; a row of caps rises and falls.
     // A pixel is level along x (or y) when the height 2 px either side
     // differs by less than the level step; runs of tall level pixels longer
@@ -697,6 +700,7 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
     const auto level = static_cast<float>(config.structure_level_mm);
     const auto tall = static_cast<float>(config.min_cap_edge_mm);
     const int w = height.cols, h = height.rows;
+    const int side = std::max(2, static_cast<int>(std::lround(6.0 / mm_per_px)));
     cv::Mat1b level_x = cv::Mat1b::zeros(height.size()), level_y = cv::Mat1b::zeros(height.size());
     for (int y = 0; y < h; ++y)
         for (int x = 0; x < w; ++x) {
@@ -705,11 +709,33 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
                 continue;
             const float l = height(y, std::max(0, x - 2)), r = height(y, std::min(w - 1, x + 2));
             const float u = height(std::max(0, y - 2), x), d = height(std::min(h - 1, y + 2), x);
-            level_x(y, x) = std::abs(l - v) < level && std::abs(r - v) < level ? 255 : 0;
-            level_y(y, x) = std::abs(u - v) < level && std::abs(d - v) < level ? 255 : 0;
+            // The surface falls away from a rim on at least one side (a cap
+            // may stand beside it on the other); a line along the valleys
+            // of a pack of caps is level too, but caps rise on both sides.
+            const float u6 = height(std::max(0, y - side), x), d6 = height(std::min(h - 1, y + side), x);
+            const float l6 = height(y, std::max(0, x - side)), r6 = height(y, std::min(w - 1, x + side));
+            const bool ridge_x = u6 - v < level || d6 - v < level;
+            const bool ridge_y = l6 - v < level || r6 - v < level;
+            level_x(y, x) = ridge_x && std::abs(l - v) < level && std::abs(r - v) < level ? 255 : 0;
+            level_y(y, x) = ridge_y && std::abs(u - v) < level && std::abs(d - v) < level ? 255 : 0;
         }
-    // Runs of `run` or more: an opening by a line, in one pass per row
-    // (cv::morphologyEx costs O(run) per pixel).
+    // Runs of `run` or more, whose height stays within `span` over their
+    // whole length (a rim does; a line through a pack of caps only stays
+    // locally level): an opening by a line with a height condition, one
+    // pass per row and column (cv::morphologyEx costs O(run) per pixel).
+    const float span = 4.0f * level;
+    auto accept = [&](int start, int end, auto&& height_at, auto&& mark) {
+        if (end - start < run)
+            return;
+        float lo = 1e9f, hi = -1e9f;
+        for (int k = start; k < end; ++k) {
+            lo = std::min(lo, height_at(k));
+            hi = std::max(hi, height_at(k));
+        }
+        if (hi - lo < span)
+            for (int k = start; k < end; ++k)
+                mark(k);
+    };
     for (int y = 0; y < h; ++y) {
         const uint8_t* row = level_x.ptr<uint8_t>(y);
         for (int x = 0; x < w;) {
@@ -720,8 +746,7 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
             int end = x;
             while (end < w && row[end])
                 ++end;
-            if (end - x >= run)
-                std::fill(structure.ptr<uint8_t>(y) + x, structure.ptr<uint8_t>(y) + end, uint8_t(255));
+            accept(x, end, [&](int k) { return height(y, k); }, [&](int k) { structure(y, k) = 255; });
             x = end;
         }
     }
@@ -733,9 +758,7 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
             if (on && start < 0)
                 start = y;
             if (!on && start >= 0) {
-                if (y - start >= run)
-                    for (int k = start; k < y; ++k)
-                        structure(k, x) = 255;
+                accept(start, y, [&](int k) { return height(k, x); }, [&](int k) { structure(k, x) = 255; });
                 start = -1;
             }
         }
@@ -751,15 +774,21 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
                 levels.push_back(height(y, x));
     const float rim_level = static_cast<float>(median_of(levels));
     const float band = 3.0f * level + 1.0f;
-    std::vector<int> queue;
+    // Grown no farther than a rim is wide, so it cannot creep along the
+    // sides of caps that happen to stand as tall.
+    const int reach = std::max(1, static_cast<int>(std::lround(config.structure_reach_mm / mm_per_px)));
+    std::vector<std::pair<int, int>> queue; // pixel, steps from a run
     for (int y = 0; y < h; ++y)
         for (int x = 0; x < w; ++x)
             if (structure(y, x))
-                queue.push_back(y * w + x);
+                queue.emplace_back(y * w + x, 0);
     const float* hp = height.ptr<float>(0);
     uint8_t* sp = structure.ptr<uint8_t>(0);
     for (size_t k = 0; k < queue.size(); ++k) {
-        const int i = queue[k], x = i % w, y = i / w;
+        const auto [i, steps] = queue[k];
+        if (steps >= reach)
+            continue;
+        const int x = i % w, y = i / w;
         for (int dy = -1; dy <= 1; ++dy)
             for (int dx = -1; dx <= 1; ++dx) {
                 const int qx = x + dx, qy = y + dy;
@@ -768,7 +797,7 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
                 const int q = qy * w + qx;
                 if (!sp[q] && std::abs(hp[q] - rim_level) < band) {
                     sp[q] = 255;
-                    queue.push_back(q);
+                    queue.emplace_back(q, steps + 1);
                 }
             }
     }
@@ -1099,6 +1128,10 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
     if (config.edge_distance_weight > 0) {
         cv::Mat1f dist;
         cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+        // Capped, so that inside a large patch of touching caps (no casing
+        // near) the heights alone decide, not the patch's own centre.
+        const double cap_px = config.edge_distance_cap_mm / mm_per_px;
+        cv::min(dist, cap_px, dist);
         smoothed += dist * (config.edge_distance_weight * mm_per_px);
     }
     cv::Mat1i labels = flood_instances(smoothed, fg, config, &out.markers);

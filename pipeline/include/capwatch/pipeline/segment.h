@@ -69,13 +69,15 @@ struct SegmentConfig {
                                          //   outline's missed and extra pixels; Otsu cuts into the
                                          //   shaded sides and misses 16 % of cap pixels)
     double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
-    double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge
+    double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge ...
+    double edge_distance_cap_mm = 15.0;  //   ... counted up to this distance
     double shape_dynamic_mm = 4.0;       // up to this dynamic, two basins whose union is one disc merge
     double merge_solidity = 0.96;        //   (area over convex hull: a disc ~0.975, touching caps 0.92-0.955)
     double min_dome_mm = 1.5;            // an instance's top stands this far above its outline
     double max_hole_mm2 = 20.0;          // foreground holes up to this are filled (flecks, missing depth)
     double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
     double structure_level_mm = 1.5;     //   ("level": height changes less than this per ~3 mm)
+    double structure_reach_mm = 12.0;    // a rim extends at most this far from its level runs
     double max_elongation = 2.2;         // Feret over equivalent diameter beyond this: not a cap
 };
 

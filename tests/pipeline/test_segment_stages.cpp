@@ -1,0 +1,259 @@
+// Each segmentation stage alone, on procedural mosaics whose truth is exact.
+#include "synthetic_bed.h"
+
+#include "capwatch/pipeline/segment.h"
+
+#include <catch2/catch.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <cmath>
+#include <set>
+
+using namespace capwatch::pipeline;
+using capwatch::testing::Dome;
+using capwatch::testing::render_bed;
+using capwatch::testing::SyntheticBed;
+
+namespace {
+
+// A min-max-free height image: a dome of `radius` px at `centre`.
+cv::Mat1f dome_image(cv::Size size, cv::Point2d centre, double radius, double top, double edge) {
+    cv::Mat1f h = cv::Mat1f::zeros(size);
+    for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x) {
+            const double q2 = (std::pow(x - centre.x, 2) + std::pow(y - centre.y, 2)) / (radius * radius);
+            if (q2 <= 1.0)
+                h(y, x) = static_cast<float>(edge + (top - edge) * std::sqrt(1.0 - q2));
+        }
+    return h;
+}
+
+} // namespace
+
+TEST_CASE("preprocess fits the casing plane under the caps and homogenises unknown depth", "[segment]") {
+    SyntheticBed bed;
+    bed.casing_tilt_x = 0.02; // 4 mm across the bed
+    bed.domes = {{60, 60, 40, 30, 12}, {140, 130, 30, 22, 9}};
+    auto m = render_bed(bed);
+    m.height.at<float>(100, 100) = std::nanf("");
+    m.height(cv::Rect(10, 150, 20, 20)).setTo(std::nanf(""));
+    const SegmentConfig config;
+    const Preprocessed pre = preprocess(m.rgb, m.height, config);
+    // The plane's slope is the tilt (per px at 1 mm/px), its offset ~0.
+    CHECK(pre.casing_plane[1] == Approx(0.02).margin(0.002));
+    CHECK(std::abs(pre.casing_plane[0]) < 0.6);
+    CHECK(pre.casing_samples > 1000);
+    // Unknown pixels are not valid and hold the casing's level, never NaN.
+    CHECK(pre.valid(100, 100) == 0);
+    CHECK(pre.height(160, 20) == 0.0f);
+    CHECK(cv::checkRange(pre.height));
+    // The dome's top stands its height above the tilted casing beneath it.
+    CHECK(pre.height(60, 60) == Approx(30.0 - 0.02 * 60).margin(0.7));
+    // Otsu puts the caps' bright tops in the foreground and the peat out of it.
+    CHECK(pre.otsu(60, 60) == 255);
+    CHECK(pre.otsu(190, 100) == 0);
+    CHECK(pre.cap_gray > pre.casing_gray + 60);
+}
+
+TEST_CASE("depth peak markers: one per dome, and the proximity filter joins close peaks", "[segment][rd-guidenet]") {
+    SyntheticBed bed;
+    bed.domes = {{40, 40, 30, 25, 8}, {120, 50, 44, 32, 12}, {60, 140, 18, 14, 6}, {150, 150, 36, 28, 10}};
+    const auto m = render_bed(bed);
+    const SegmentConfig config;
+    const Preprocessed pre = preprocess(m.rgb, m.height, config);
+    const auto markers = depth_peak_markers(pre.height, pre.otsu, 1.0, config);
+    REQUIRE(markers.size() == bed.domes.size());
+    for (const Dome& d : bed.domes) {
+        double nearest = 1e9;
+        for (const cv::Point& p : markers)
+            nearest = std::min(nearest, std::hypot(p.x + 0.5 - d.x_mm, p.y + 0.5 - d.y_mm));
+        CHECK(nearest < 3.0);
+    }
+    // Two small caps 18 mm apart (4 mm of casing between) are one cap to
+    // the paper's 19.5 mm filter ...
+    const cv::Mat1f twin = cv::max(dome_image({100, 60}, {41, 30}, 7, 16, 6), dome_image({100, 60}, {59, 30}, 7, 15, 6));
+    const cv::Mat1b fg = twin > 0;
+    CHECK(depth_peak_markers(twin, fg, 1.0, config).size() == 1);
+    // ... and two with a smaller separation.
+    SegmentConfig close = config;
+    close.min_marker_separation_mm = 5.0;
+    CHECK(depth_peak_markers(twin, fg, 1.0, close).size() == 2);
+}
+
+TEST_CASE("ring gradient G(r) of Eq. 5 peaks at a step's radius", "[segment][rd-guidenet]") {
+    // A flat-topped disc of radius 9 px in a 41x41 patch: the only descent
+    // is from ring 9 to ring 10 (square rings, so the disc's axis points).
+    cv::Mat1f patch = cv::Mat1f::zeros(41, 41);
+    for (int y = 0; y < 41; ++y)
+        for (int x = 0; x < 41; ++x)
+            if (std::max(std::abs(x - 20), std::abs(y - 20)) <= 9)
+                patch(y, x) = 1.0f;
+    const auto g = ring_gradient_profile(patch);
+    REQUIRE(g.size() == 20);
+    const auto peak = std::max_element(g.begin(), g.end()) - g.begin();
+    CHECK(peak == 9);
+    CHECK(g[9] == Approx(1.0)); // every ring-9 pixel sees only 0s on ring 10
+    CHECK(g[5] == 0.0);
+    CHECK(g[12] == 0.0);
+}
+
+TEST_CASE("radial boundary finds a dome's edge and stops at a touching neighbour", "[segment][rd-guidenet]") {
+    const cv::Mat1f lone = dome_image({101, 101}, {50, 50}, 18, 30, 10);
+    const auto rays = radial_boundary(lone, {50, 50}, 35, 36);
+    REQUIRE(rays.size() == 36);
+    for (const RayBoundary& r : rays)
+        CHECK(r.radius_px == Approx(18.5).margin(1.5));
+
+    // A taller neighbour to the right, its dome touching at x = 68: the ray
+    // toward it must not run up the neighbour's side.
+    const cv::Mat1f pair = cv::max(lone, dome_image({101, 101}, {88, 50}, 20, 36, 12));
+    const auto rays2 = radial_boundary(pair, {50, 50}, 35, 36);
+    CHECK(rays2[0].radius_px < 21.0);   // angle 0: toward the neighbour
+    CHECK(rays2[18].radius_px == Approx(18.5).margin(1.5)); // away from it
+}
+
+TEST_CASE("refinement passes replace or drop a stray boundary point", "[segment][rd-guidenet]") {
+    std::vector<RayBoundary> rays(36);
+    for (int k = 0; k < 36; ++k) {
+        rays[static_cast<size_t>(k)].angle_rad = 2 * CV_PI * k / 36;
+        rays[static_cast<size_t>(k)].radius_px = 20.0;
+    }
+    rays[5].radius_px = 34.0;  // strayed onto a neighbour, but its backup fits
+    rays[5].backup_px = 20.5;
+    rays[20].radius_px = 3.0;  // a noise peak near the marker, no backup
+    const auto points = refine_boundary(rays, {100, 100}, 10.0, 10, 2.5);
+    REQUIRE(points.size() == 35);
+    for (const auto& p : points)
+        CHECK(cv::norm(p - cv::Point2f(100, 100)) == Approx(20.0).margin(0.6));
+}
+
+TEST_CASE("overlap resolution gives each pixel one owner, split along the valley", "[segment][rd-guidenet]") {
+    const cv::Size size(120, 80);
+    const cv::Mat1f h = cv::max(dome_image(size, {40, 40}, 22, 30, 10), dome_image(size, {78, 40}, 22, 30, 10));
+    // Hull masks that overlap by ~14 px around the valley at x = 59.
+    std::vector<InstanceMask> masks;
+    for (const cv::Point c : {cv::Point(40, 40), cv::Point(78, 40)}) {
+        InstanceMask m{cv::Rect(c.x - 28, 12, 57, 57), cv::Mat1b::zeros(57, 57)};
+        cv::circle(m.mask, {28, 28}, 27, 255, cv::FILLED);
+        masks.push_back(m);
+    }
+    cv::Mat1f smoothed;
+    cv::GaussianBlur(h, smoothed, {5, 5}, 0);
+    const cv::Mat1i labels = resolve_overlaps(masks, size, smoothed, 5);
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    REQUIRE(hi == 2);
+    CHECK(labels(40, 45) == 1);
+    CHECK(labels(40, 73) == 2);
+    // The split sits at the valley (x 59 +- 2 along the centre line).
+    int first_two = -1;
+    for (int x = 30; x < 90 && first_two < 0; ++x)
+        if (labels(40, x) == 2)
+            first_two = x;
+    CHECK(std::abs(first_two - 59.5) <= 2.5);
+}
+
+TEST_CASE("structure mask finds a bin rim but not a row of touching caps", "[segment]") {
+    SyntheticBed bed;
+    bed.width_mm = 300;
+    bed.rims = {{0, 20, 300, 10}};
+    for (int i = 0; i < 7; ++i) // a row of touching 40 mm caps, as tall as the rim
+        bed.domes.push_back({30.0 + 38.0 * i, 120, 40, 40, 20});
+    const auto m = render_bed(bed);
+    const SegmentConfig config;
+    const cv::Mat1b s = structure_mask(m.height, 1.0, config);
+    CHECK(s(25, 150) == 255);
+    CHECK(s(25, 5) == 255);
+    for (int i = 0; i < 7; ++i)
+        CHECK(s(120, static_cast<int>(30 + 38 * i)) == 0);
+}
+
+TEST_CASE("flood: touching caps part at their crease, depth noise does not split a cap", "[segment]") {
+    const cv::Size size(140, 80);
+    const cv::Mat1f pair = cv::max(dome_image(size, {45, 40}, 24, 32, 12), dome_image(size, {90, 40}, 22, 26, 10));
+    const cv::Mat1b fg = pair > 3.0f;
+    int markers = 0;
+    const cv::Mat1i two = flood_instances(pair, fg, SegmentConfig{}, &markers);
+    CHECK(markers == 2);
+    CHECK(two(40, 45) != two(40, 90));
+    CHECK(two(40, 45) > 0);
+
+    // One dome with bumps of 1 mm: still one basin.
+    cv::Mat1f bumpy = dome_image(size, {70, 40}, 30, 30, 10);
+    for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x)
+            if (bumpy(y, x) > 0)
+                bumpy(y, x) += static_cast<float>(0.5 * std::sin(x * 0.7) * std::cos(y * 0.9));
+    const cv::Mat1i one = flood_instances(bumpy, bumpy > 3.0f, SegmentConfig{}, &markers);
+    CHECK(markers == 1);
+}
+
+TEST_CASE("measurements are true sizes at any raster resolution", "[segment]") {
+    // The same 30 mm cap drawn at 0.5, 1 and 2 mm/px gives the same mm.
+    for (const double mm_per_px : {0.5, 1.0, 2.0}) {
+        SyntheticBed bed;
+        bed.width_mm = bed.height_mm = 100;
+        bed.mm_per_px = mm_per_px;
+        bed.domes = {{50, 50, 30, 24, 9}};
+        const auto m = render_bed(bed);
+        const cv::Mat labels = m.truth.clone();
+        const auto caps = measure_caps(labels, m.height, m.raster);
+        REQUIRE(caps.size() == 1);
+        const CapMeasurement& c = caps[0];
+        INFO("mm_per_px " << mm_per_px);
+        CHECK(c.x_mm == Approx(50).margin(0.3));
+        CHECK(c.y_mm == Approx(50).margin(0.3));
+        CHECK(c.diameter_mm == Approx(30).margin(0.25 + 0.5 * mm_per_px));
+        CHECK(c.area_mm2 == Approx(CV_PI * 15 * 15).epsilon(0.04 * mm_per_px));
+        CHECK(c.feret_mm == Approx(30).margin(1.0 * mm_per_px + 0.3));
+        CHECK(c.height_mm == Approx(24).margin(0.4));
+        CHECK(c.circularity > 0.85);
+        CHECK(c.flatness == Approx(24.0 / 30.0).margin(0.03));
+        CHECK(c.hidden_share == 0.0);
+    }
+}
+
+TEST_CASE("a partly hidden cap is measured whole from its free outline", "[segment]") {
+    SyntheticBed bed;
+    bed.domes = {{80, 100, 50, 40, 18}, {110, 100, 40, 26, 10}}; // the second is partly hidden
+    const auto m = render_bed(bed);
+    const auto caps = measure_caps(m.truth, m.height, m.raster);
+    REQUIRE(caps.size() == 2);
+    const CapMeasurement& hidden = caps[1];
+    CHECK(hidden.hidden_share > 0.1);
+    CHECK(hidden.visible_diameter_mm < 36.0);           // what shows is smaller ...
+    CHECK(hidden.diameter_mm == Approx(40).margin(1.5)); // ... the cap is not
+    CHECK(std::hypot(hidden.x_mm - 110, hidden.y_mm - 100) < 1.5);
+}
+
+TEST_CASE("segment finds every cap of a synthetic bed, none on the rim, by both methods", "[segment]") {
+    SyntheticBed bed;
+    bed.width_mm = 260;
+    bed.height_mm = 220;
+    bed.noise_mm = 0.3;
+    bed.rims = {{0, 0, 260, 10}, {0, 0, 10, 220}};
+    bed.domes = {{50, 50, 40, 32, 12},  {88, 52, 36, 26, 10}, {160, 60, 50, 36, 16}, {60, 150, 22, 17, 7},
+                 {120, 160, 30, 24, 9}, {200, 170, 44, 30, 14}, {232, 120, 26, 20, 8}, {20, 110, 18, 14, 6}};
+    const auto m = render_bed(bed);
+    for (const SegmentMethod method : {SegmentMethod::Watershed, SegmentMethod::RdGuideNet}) {
+        SegmentConfig config;
+        config.method = method;
+        const Segmentation s = segment(m.rgb, m.height, m.raster, config);
+        INFO(to_string(method));
+        const double min_iou = method == SegmentMethod::Watershed ? 0.85 : 0.6;
+        std::set<int> used;
+        for (size_t i = 0; i < bed.domes.size(); ++i) {
+            const int l = capwatch::testing::label_on(s.labels, m.truth, static_cast<int>(i) + 1);
+            INFO("dome " << i);
+            REQUIRE(l > 0);
+            CHECK(capwatch::testing::iou_of(s.labels, l, m.truth, static_cast<int>(i) + 1) > min_iou);
+            used.insert(l);
+        }
+        if (method == SegmentMethod::Watershed) {
+            CHECK(s.caps.size() == bed.domes.size()); // nothing on the rims
+            for (size_t i = 0; i < s.caps.size(); ++i)
+                CHECK(s.caps[i].label == static_cast<int>(i) + 1);
+        }
+        CHECK(used.size() == bed.domes.size());
+    }
+}

@@ -29,8 +29,8 @@ function(capwatch_add_test name)
 endfunction()
 
 capwatch_add_test(test_storage
-  SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp
-  LIBS capwatch::storage)
+  SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp storage/test_scan_export.cpp
+  LIBS capwatch::storage nlohmann_json::nlohmann_json)
 capwatch_add_test(test_pipeline
   SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
           pipeline/test_segment_input.cpp
@@ -39,9 +39,9 @@ capwatch_add_test(test_drivers
   SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp
   LIBS capwatch::drivers)
 capwatch_add_test(test_daemon
-  SOURCES daemon/test_config.cpp daemon/test_time_text.cpp
+  SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
-  SOURCES integration/test_stitch_accuracy.cpp integration/test_cli.cpp
+  SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp integration/test_cli.cpp
   LIBS capwatch_app)
 add_dependencies(test_integration capwatch)

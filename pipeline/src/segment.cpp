@@ -3,6 +3,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cstdio>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -12,6 +13,9 @@ namespace capwatch::pipeline {
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
+// Measured on the simulated bed: 1 and 2 mm/px meet the targets, 3 mm/px
+// loses 5 % of the caps, 4 mm/px merges rims and small caps.
+constexpr double kFinestNeededMmPerPx = 2.0;
 
 int odd_at_least_3(double px) { return std::max(3, 2 * static_cast<int>(std::lround(0.5 * px)) + 1); }
 
@@ -1206,6 +1210,14 @@ Segmentation segment(const cv::Mat& rgb, const cv::Mat& height_mm, const Raster&
         out.warnings.push_back("mosaic of " + std::to_string(rgb.cols) + "x" + std::to_string(rgb.rows) +
                                " px is smaller than the smallest cap: nothing to segment");
         return out;
+    }
+    if (mm_per_px > kFinestNeededMmPerPx) {
+        char text[200];
+        std::snprintf(text, sizeof text,
+                      "mosaic at %.1f mm/px is coarse for segmentation: a 10 mm cap spans %.0f px and a bin rim "
+                      "%.0f; expect merged and missed caps above %.0f mm/px",
+                      mm_per_px, 10.0 / mm_per_px, 10.0 / mm_per_px, kFinestNeededMmPerPx);
+        out.warnings.push_back(text);
     }
     const Preprocessed pre = preprocess(rgb, height_mm, config, &out.warnings);
     if (hook)

@@ -18,7 +18,21 @@ TEST_CASE("The embedded simulator config is valid", "[config]") {
     CHECK(c.rail.stop_mm(16) == Approx(960.0));
     CHECK(c.camera.height_mm == Approx(749.0));
     CHECK(c.stitch.method == "orthographic");
+    CHECK(c.segment.method == "watershed");
+    CHECK(c.segment.min_marker_separation_mm == Approx(19.5));
     CHECK(c.schedule.interval_min == Approx(10.0));
+}
+
+TEST_CASE("The segment section picks the method and its physical parameters", "[config]") {
+    const Config c = parse_config("segment:\n  method: rd-guidenet\n  min_dynamic_mm: 2.5\n", "s.yaml");
+    CHECK(c.segment.method == "rd-guidenet");
+    CHECK(c.segment.min_dynamic_mm == Approx(2.5));
+    CHECK_THROWS_WITH(parse_config("segment:\n  method: yolo\n", "t.yaml"),
+                      Contains("segment.method") && Contains("one of watershed, rd-guidenet"));
+    CHECK_THROWS_WITH(parse_config("segment:\n  min_cap_edge_px: 3\n", "u.yaml"),
+                      Contains("u.yaml:2:3") && Contains("segment.min_cap_edge_px: unknown key"));
+    CHECK_THROWS_WITH(parse_config("segment:\n  cap_colour_share: 1.5\n", "v.yaml"),
+                      Contains("segment.cap_colour_share") && Contains("[0, 1]"));
 }
 
 TEST_CASE("The Jetson deployment config is valid", "[config]") {

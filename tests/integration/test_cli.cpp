@@ -201,3 +201,69 @@ TEST_CASE("capwatch refuses a bad config and an existing capture set", "[cli][ba
     CHECK(not_scan.exit_code == 1);
     CHECK_THAT(not_scan.output, Contains("not a scan folder"));
 }
+
+TEST_CASE("capwatch segment writes scan exports that capwatch eval scores", "[cli]") {
+    SimulatedSet s;
+    const std::string cfg = "--config '" + s.config.string() + "' ";
+    const Result seg = run_cli(cfg + "segment '" + s.set.string() + "' --out '" + s.out.string() + "'", s.log);
+    INFO(seg.output);
+    REQUIRE(seg.exit_code == 0);
+    for (const char* scan : {"000001", "000002"})
+        for (const char* f : {"labels.png", "scan.json", "mosaic.png", "overlay.jpg"})
+            CHECK(fs::is_regular_file(s.out / scan / f));
+    std::ifstream in(s.out / "000002" / "scan.json");
+    const auto j = nlohmann::json::parse(in);
+    CHECK(j["format"] == "capwatch-scan/1");
+    CHECK(j["scan_id"] == "000002");
+    CHECK(j["raster"]["mm_per_px_x"] == 4.0);
+    REQUIRE(j["mushrooms"].size() > 20);
+    const cv::Mat labels = cv::imread((s.out / "000002" / "labels.png").string(), cv::IMREAD_UNCHANGED);
+    CHECK(labels.type() == CV_16UC1);
+    double top = 0;
+    cv::minMaxLoc(labels, nullptr, &top);
+    CHECK(top == j["mushrooms"].back()["id"].get<double>());
+    CHECK(j["timing_ms"]["total"].get<double>() > j["timing_ms"]["segment"].get<double>());
+
+    const Result table = run_cli("eval '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
+    CHECK(table.exit_code == 0);
+    CHECK_THAT(table.output, Contains("detection, IoU >= 0.5") && Contains("pixels (bed region)"));
+    const Result json = run_cli("eval --json '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
+    REQUIRE(json.exit_code == 0);
+    const auto e = nlohmann::json::parse(json.output);
+    CHECK(e["scans"] == 2);
+    // This camera's 4 mm frame pixels are too coarse to segment well (the
+    // accuracy targets are asserted on the real camera in
+    // test_segment_accuracy); here the figures must add up.
+    const auto& d = e["detection_iou50"];
+    CHECK(d["tp"].get<long>() + d["fn"].get<long>() == e["gt_caps"].get<long>() - e["ignored_caps"].get<long>());
+    CHECK(d["tp"].get<long>() > 0);
+    CHECK(e["detection_iou70"]["tp"].get<long>() <= d["tp"].get<long>());
+    CHECK(e["matched"].get<long>() == d["tp"].get<long>());
+    CHECK(e["pixels"]["f1"].get<double>() > 0.0);
+    CHECK(e["per_scan"].size() == 2);
+    CHECK_THAT(seg.output, Contains("coarse"));
+
+    // The paper's method, chosen on the command line.
+    const fs::path paper = s.dir / "paper";
+    const Result rd = run_cli(cfg + "segment '" + (s.set / "scans" / "000001").string() + "' --out '" +
+                                  paper.string() + "' --method rd-guidenet",
+                              s.log);
+    CHECK(rd.exit_code == 0);
+    CHECK_THAT(rd.output, Contains("rd-guidenet"));
+    CHECK(fs::is_regular_file(paper / "000001" / "scan.json"));
+}
+
+TEST_CASE("capwatch eval refuses exports it cannot score, naming the file", "[cli][bad-input]") {
+    SimulatedSet s;
+    const Result empty = run_cli("eval '" + s.set.string() + "' '" + s.dir.path().string() + "'", s.log);
+    CHECK(empty.exit_code == 1);
+    CHECK_THAT(empty.output, Contains("holds no scan exports"));
+    const std::string cfg = "--config '" + s.config.string() + "' ";
+    REQUIRE(run_cli(cfg + "segment '" + (s.set / "scans" / "000001").string() + "' --out '" + s.out.string() + "'",
+                    s.log)
+                .exit_code == 0);
+    std::ofstream(s.out / "000001" / "scan.json") << "{\"format\": \"capwatch-scan/1\", \"scan_id\": 1}";
+    const Result bad = run_cli("eval '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
+    CHECK(bad.exit_code == 1);
+    CHECK_THAT(bad.output, Contains("000001/scan.json") && Contains("scan_id: expected a string"));
+}

@@ -1,0 +1,119 @@
+// Segmentation accuracy on the simulated bed, scored as `capwatch eval`
+// scores it, on seeds the code was not tuned on (tuning used seed 11). The
+// issue's targets are asserted as stated.
+#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/sim_scan.h"
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <map>
+
+using namespace capwatch;
+
+namespace {
+
+struct Scored {
+    app::EvalSummary ours, paper;
+    // Diameter error of our matched caps by distance from the rail's axis.
+    std::vector<double> near_axis_error_mm, off_axis_error_mm;
+    size_t caps = 0;
+};
+
+Scored score(const char* scenario, long long seed, std::vector<double> times_h) {
+    app::Config config = app::default_config();
+    config.simulator.scenario = scenario;
+    config.simulator.seed = seed;
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const auto info = app::capture_info(config, "");
+    Scored out;
+    int k = 0;
+    for (const double t : times_h) {
+        const app::SimulatedScan scan = sim.scan(++k, t, 0);
+        std::vector<pipeline::Frame> frames;
+        for (const auto& f : scan.frames)
+            frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+        const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
+        storage::ScanInfo si;
+        si.scan_id = storage::scan_id_of(k);
+        si.started_at = "2025-03-18T08:00:00Z";
+        for (const char* method : {"watershed", "rd-guidenet"}) {
+            app::Config c = config;
+            c.segment.method = method;
+            const app::ProcessedScan p =
+                app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), c, 0.0);
+            app::ScanScore s = app::score_scan(truth, p.exported);
+            if (std::string(method) == "watershed") {
+                out.caps += p.exported.mushrooms.size();
+                std::map<int, const storage::GtMushroom*> gt;
+                for (const auto& m : truth.mushrooms)
+                    gt[m.id] = &m;
+                std::map<int, const storage::ExportMushroom*> found;
+                for (const auto& m : p.exported.mushrooms)
+                    found[m.id] = &m;
+                for (const auto& [g, e] : s.matches) {
+                    const double err = gt[g]->cap_diameter_mm - found[e]->cap_diameter_mm;
+                    (std::abs(gt[g]->x_mm) > 180 ? out.off_axis_error_mm : out.near_axis_error_mm).push_back(err);
+                }
+                out.ours.add(std::move(s));
+            } else {
+                out.paper.add(std::move(s));
+            }
+        }
+    }
+    return out;
+}
+
+double mean(const std::vector<double>& v) {
+    double s = 0;
+    for (const double e : v)
+        s += e;
+    return v.empty() ? 0.0 : s / static_cast<double>(v.size());
+}
+
+void check_targets(const app::EvalSummary& a) {
+    CHECK(a.at50.f1() >= 0.96);
+    CHECK(a.at70.f1() >= 0.94);
+    CHECK(a.pixels.f1() >= 0.95);
+    CHECK(a.pixels.precision() >= 0.97);
+    CHECK(app::EvalSummary::mae(a.diameter_error_mm) <= 1.5);
+    CHECK(app::EvalSummary::mae(a.centroid_error_mm) <= 1.5);
+    CHECK(app::EvalSummary::mae(a.height_error_mm) <= 2.0);
+}
+
+} // namespace
+
+TEST_CASE("Default bed: detection, pixels and measurements meet the targets", "[sim][segment-accuracy]") {
+    const Scored r = score("default", 2024, {31.0, 39.0});
+    REQUIRE(r.ours.gt_caps > 300);
+    check_targets(r.ours);
+    // No cap reported on the rims, walls or floor: every false positive
+    // would be one, and there are none to spare.
+    CHECK(r.ours.at50.fp <= 2);
+    // The paper's method, measured the same way, stays below ours.
+    CHECK(r.paper.at50.f1() < r.ours.at50.f1());
+    CHECK(r.paper.pixels.f1() < r.ours.pixels.f1());
+    CHECK(r.paper.at50.f1() > 0.8); // but it works: a broken baseline proves nothing
+}
+
+TEST_CASE("Sizes are true sizes: no parallax growth off the rail's axis", "[sim][segment-accuracy]") {
+    // Seen through a frame's perspective, a 30 mm tall cap 250 mm off-axis
+    // would appear ~10 mm displaced and its side would add to its width.
+    // On the orthographic mosaic a pixel is mm_per_px of bed wherever it
+    // lies, so the diameter error is the same near and far from the axis.
+    const Scored r = score("default", 77, {40.0});
+    REQUIRE(r.near_axis_error_mm.size() > 40);
+    REQUIRE(r.off_axis_error_mm.size() > 20);
+    CHECK(std::abs(mean(r.near_axis_error_mm)) < 0.6);
+    CHECK(std::abs(mean(r.off_axis_error_mm)) < 0.6);
+    CHECK(std::abs(mean(r.off_axis_error_mm) - mean(r.near_axis_error_mm)) < 0.6);
+}
+
+TEST_CASE("Dense bed (more clusters, more noise): the targets hold", "[sim][segment-accuracy]") {
+    const Scored r = score("dense", 5, {34.0});
+    REQUIRE(r.ours.gt_caps > 200); // a crowded bed: most caps touch a neighbour
+    check_targets(r.ours);
+}

@@ -1,6 +1,6 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
-#   make demo    simulate a few scans and stitch them (the main job so far)
+#   make demo    simulate a few scans, stitch and segment them, score the result
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -31,13 +31,18 @@ demo: build
 	@echo "== simulating 3 scans of the bed (10 min apart) into $(DEMO)/capture"
 	@$(BUILD)/capwatch simulate --out $(DEMO)/capture --scans 3 --start-h 36
 	@echo
-	@for id in 000001 000002 000003; do \
-	  $(BUILD)/capwatch stitch $(DEMO)/capture/scans/$$id --out $(DEMO)/mosaic/$$id || exit 1; done
+	@echo "== stitching and segmenting every scan into scan exports"
+	@$(BUILD)/capwatch segment $(DEMO)/capture --out $(DEMO)/exports
+	@echo
+	@echo "== scoring the exports against the simulator's ground truth"
+	@$(BUILD)/capwatch eval $(DEMO)/capture $(DEMO)/exports
+	@$(BUILD)/capwatch stitch $(DEMO)/capture/scans/000001 --out $(DEMO)/mosaic/000001 > /dev/null
 	@echo
 	@echo "== done. Look at:"
 	@echo "   $(DEMO)/capture/scans/000001/08.rgb.png   a camera frame (and 08.depth.png, 0.1 mm units)"
-	@echo "   $(DEMO)/mosaic/000001/mosaic.png          the bed seen straight from above"
-	@echo "   $(DEMO)/mosaic/000001/stitch.json         frame offsets, match scores, raster"
+	@echo "   $(DEMO)/exports/000001/overlay.jpg        every cap found, outlined, with its id"
+	@echo "   $(DEMO)/exports/000001/scan.json          each cap's position, size, height, flatness"
+	@echo "   $(DEMO)/mosaic/000001/mosaic.depth.png    the bed's heights seen straight from above"
 
 test: build
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure

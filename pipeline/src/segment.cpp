@@ -811,7 +811,8 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
     return structure;
 }
 
-cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config) {
+cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
+                         const StageHook& hook) {
     cv::Mat1b fg = cv::Mat1b::zeros(pre.height.size());
     if (pre.height.empty())
         return fg;
@@ -821,6 +822,8 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
         for (int x = 0; x < fg.cols; ++x)
             fg(y, x) = pre.height(y, x) > edge && pre.gray(y, x) > gray_min ? 255 : 0;
     const cv::Mat1b structure = structure_mask(pre.height, mm_per_px, config);
+    if (hook)
+        hook("structure");
     fg.setTo(0, structure);
     // Lone bright specks and one-pixel spurs are not caps.
     cv::morphologyEx(fg, fg, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
@@ -851,7 +854,9 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const Se
         return labels;
     // Every local maximum inside the mask seeds a basin.
     cv::Mat1f dilated;
-    cv::dilate(height, dilated, cv::Mat());
+    // A 5x5 window: maxima closer than 2 px are one peak anyway (their
+    // dynamic is nil), and fewer seeds mean fewer basins to merge.
+    cv::dilate(height, dilated, cv::getStructuringElement(cv::MORPH_RECT, {5, 5}));
     int next = 0;
     std::vector<float> peak{0.0f};
     for (int y = 0; y < height.rows; ++y)
@@ -967,7 +972,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
     const double sx = raster.mm_per_px_x, sy = raster.mm_per_px_y;
     const cv::Rect all(0, 0, labels.cols, labels.rows);
     caps.resize(static_cast<size_t>(count));
-    std::vector<float> heights;
+    std::vector<float> heights, edge_heights;
     for (int l = 1; l <= count; ++l) {
         CapMeasurement& m = caps[static_cast<size_t>(l - 1)];
         m.label = l;
@@ -980,6 +985,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
         // neighbour: the free ones (casing outside) trace the cap's true
         // edge; the ones against another cap are where it is hidden.
         std::vector<cv::Point2f> free_edge;
+        edge_heights.clear();
         int edge_total = 0, edge_hidden = 0;
         for (int y = box.y; y < box.y + box.height; ++y)
             for (int x = box.x; x < box.x + box.width; ++x) {
@@ -990,16 +996,20 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
                 cy += y;
                 heights.push_back(height(y, x));
                 const cv::Point nb[4] = {{x - 1, y}, {x + 1, y}, {x, y - 1}, {x, y + 1}};
+                bool on_edge = false;
                 for (const cv::Point& q : nb) {
                     const int other = all.contains(q) ? labels(q.y, q.x) : 0;
                     if (other == l)
                         continue;
+                    on_edge = true;
                     ++edge_total;
                     if (other > 0)
                         ++edge_hidden;
                     else
                         free_edge.emplace_back(0.5f * static_cast<float>(x + q.x), 0.5f * static_cast<float>(y + q.y));
                 }
+                if (on_edge)
+                    edge_heights.push_back(height(y, x));
             }
         cx /= m.area_px;
         cy /= m.area_px;
@@ -1013,6 +1023,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
         const auto top = heights.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(heights.size() - 1));
         std::nth_element(heights.begin(), top, heights.end());
         m.height_mm = *top;
+        m.outline_height_mm = median_of(edge_heights);
 
         // Feret and perimeter from the mask's outer contour.
         cv::Mat1b mine = labels(box) == l;
@@ -1118,7 +1129,7 @@ cv::Mat segment_rd_guidenet(const Preprocessed& pre, double mm_per_px, const Seg
 
 cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double mm_per_px,
                           const SegmentConfig& config, const StageHook& hook, Segmentation& out) {
-    const cv::Mat1b fg = cap_foreground(pre, mm_per_px, config);
+    const cv::Mat1b fg = cap_foreground(pre, mm_per_px, config, hook);
     if (hook)
         hook("foreground");
     cv::Mat1f smoothed;
@@ -1131,7 +1142,7 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
     // and both terms dip at the crease or waist between touching caps.
     if (config.edge_distance_weight > 0) {
         cv::Mat1f dist;
-        cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+        cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_5); // within 2 % of exact
         // Capped, so that inside a large patch of touching caps (no casing
         // near) the heights alone decide, not the patch's own centre.
         const double cap_px = config.edge_distance_cap_mm / mm_per_px;
@@ -1155,27 +1166,13 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
     const int count = static_cast<int>(hi);
     std::vector<CapMeasurement> caps = measure_caps(labels, pre.height, raster);
     std::vector<int> keep(static_cast<size_t>(count) + 1, 0);
-    // The outline's height: the median over the label's edge pixels.
-    std::vector<std::vector<float>> edge_heights(static_cast<size_t>(count) + 1);
-    for (int y = 0; y < labels.rows; ++y)
-        for (int x = 0; x < labels.cols; ++x) {
-            const int l = labels(y, x);
-            if (!l)
-                continue;
-            const bool edge = x == 0 || y == 0 || x + 1 == labels.cols || y + 1 == labels.rows ||
-                              labels(y, x - 1) != l || labels(y, x + 1) != l || labels(y - 1, x) != l ||
-                              labels(y + 1, x) != l;
-            if (edge)
-                edge_heights[static_cast<size_t>(l)].push_back(pre.height(y, x));
-        }
     for (int l = 1; l <= count; ++l) {
         CapMeasurement& c = caps[static_cast<size_t>(l - 1)];
         if (c.area_px < min_px) {
             out.rejected += c.area_px > 0;
             continue;
         }
-        const double rim = median_of(edge_heights[static_cast<size_t>(l)]);
-        const bool dome = c.height_mm - rim >= config.min_dome_mm;
+        const bool dome = c.height_mm - c.outline_height_mm >= config.min_dome_mm;
         const bool round = c.feret_mm <= config.max_elongation * c.visible_diameter_mm;
         const bool sized = c.visible_diameter_mm <= 1.5 * config.max_cap_diameter_mm;
         if (dome && round && sized) {

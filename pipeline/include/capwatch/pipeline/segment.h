@@ -71,8 +71,10 @@ struct SegmentConfig {
     double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
     double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge ...
     double edge_distance_cap_mm = 15.0;  //   ... counted up to this distance
-    double shape_dynamic_mm = 4.0;       // up to this dynamic, two basins whose union is one disc merge
-    double merge_solidity = 0.96;        //   (area over convex hull: a disc ~0.975, touching caps 0.92-0.955)
+    double shape_dynamic_mm = 6.0;       // up to this dynamic, two basins whose union is one disc merge
+    double merge_solidity = 0.94;        //   (area over convex hull: a disc of pixels ~0.975, two touching
+                                         //   caps 0.92-0.955; on dense beds, seed 12, 0.96 left 22 caps
+                                         //   split by depth noise, 0.94 four)
     double min_dome_mm = 1.5;            // an instance's top stands this far above its outline
     double max_hole_mm2 = 20.0;          // foreground holes up to this are filled (flecks, missing depth)
     double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
@@ -91,6 +93,7 @@ struct CapMeasurement {
     double visible_diameter_mm = 0;  // equivalent-circle diameter of the visible area
     double feret_mm = 0;             // maximum Feret diameter of the visible mask
     double height_mm = 0;            // cap top above the casing: 97th percentile of the mask's heights
+    double outline_height_mm = 0;    // median height of the mask's outline (a dome's top stands above it)
     double area_mm2 = 0;             // visible area
     double circularity = 0;          // 4 pi A / P^2 of the visible mask, 1 for a disc
     double flatness = 0;             // height over diameter: falls as the cap opens (maturity cue)
@@ -184,7 +187,8 @@ cv::Mat resolve_overlaps(const std::vector<InstanceMask>& masks, cv::Size size, 
 
 // Foreground of our method: cap colour (Otsu) and cap height together, bin
 // rims, walls and floor removed. 255 = cap pixel.
-cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config);
+cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
+                         const StageHook& hook = {});
 
 // Long level runs of tall surface along rows or columns: rims and walls.
 cv::Mat1b structure_mask(const cv::Mat1f& height, double mm_per_px, const SegmentConfig& config);

@@ -985,6 +985,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
         // neighbour: the free ones (casing outside) trace the cap's true
         // edge; the ones against another cap are where it is hidden.
         std::vector<cv::Point2f> free_edge;
+        std::vector<cv::Point> outline;
         edge_heights.clear();
         int edge_total = 0, edge_hidden = 0;
         for (int y = box.y; y < box.y + box.height; ++y)
@@ -1008,8 +1009,10 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
                     else
                         free_edge.emplace_back(0.5f * static_cast<float>(x + q.x), 0.5f * static_cast<float>(y + q.y));
                 }
-                if (on_edge)
+                if (on_edge) {
                     edge_heights.push_back(height(y, x));
+                    outline.emplace_back(x, y);
+                }
             }
         cx /= m.area_px;
         cy /= m.area_px;
@@ -1025,16 +1028,8 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
         m.height_mm = *top;
         m.outline_height_mm = median_of(edge_heights);
 
-        // Feret and perimeter from the mask's outer contour.
-        cv::Mat1b mine = labels(box) == l;
-        std::vector<std::vector<cv::Point>> contours;
-        cv::findContours(mine, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_NONE);
-        double perimeter = 0;
-        std::vector<cv::Point> outline;
-        for (const auto& c : contours) {
-            perimeter += cv::arcLength(c, true);
-            outline.insert(outline.end(), c.begin(), c.end());
-        }
+        // Feret from the hull of the outline pixels (their outer corners:
+        // a 1 px mask is 1 px wide, not 0).
         if (!outline.empty()) {
             std::vector<cv::Point> hull;
             cv::convexHull(outline, hull);
@@ -1044,11 +1039,13 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
                     const double dx = (hull[i].x - hull[j].x) * sx, dy = (hull[i].y - hull[j].y) * sy;
                     feret2 = std::max(feret2, dx * dx + dy * dy);
                 }
-            // A pixel's extent: a 1 px mask is 1 px wide, not 0.
             m.feret_mm = std::sqrt(feret2) + 0.5 * (sx + sy);
         }
-        // 4 pi A / P^2 with the pixel-centre perimeter; a disc of pixels gives ~1.
-        const double perimeter_mm = (perimeter + kPi) * 0.5 * (sx + sy);
+        // 4 pi A / P^2. The perimeter is the crack length (pixel sides
+        // between inside and outside) times pi/4, which is unbiased for the
+        // smooth convex outlines of caps (a digital disc's crack length is
+        // 8r, its perimeter 2 pi r).
+        const double perimeter_mm = 0.25 * kPi * edge_total * 0.5 * (sx + sy);
         m.circularity = perimeter_mm > 0 ? std::min(1.0, 4.0 * kPi * m.area_mm2 / (perimeter_mm * perimeter_mm)) : 0.0;
 
         // The whole cap: an ellipse through the free outline when the cap is

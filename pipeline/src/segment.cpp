@@ -36,7 +36,7 @@ double median_of(std::vector<float>& v) {
 // two basins meet. A bucket queue over quantised priorities keeps it O(n).
 class PriorityFlood {
 public:
-    PriorityFlood(const cv::Mat1f& cost, float step) : m_cost(cost), m_step(step) {
+    PriorityFlood(const cv::Mat1f& cost, float step) : m_cost(cost), m_per_level(1.0f / step) {
         double lo = 0, hi = 0;
         cv::minMaxLoc(cost, &lo, &hi);
         m_min = static_cast<float>(lo);
@@ -83,13 +83,13 @@ public:
 private:
     void push(int index, size_t at_least) {
         const float c = m_cost.ptr<float>(0)[index];
-        auto level = static_cast<size_t>(std::max(0.0f, (c - m_min) / m_step));
+        auto level = static_cast<size_t>(std::max(0.0f, (c - m_min) * m_per_level));
         level = std::min(std::max(level, at_least), m_buckets.size() - 1);
         m_buckets[level].push_back(index);
     }
 
     const cv::Mat1f& m_cost;
-    float m_step;
+    float m_per_level;
     float m_min = 0;
     std::vector<std::vector<int>> m_buckets;
 };
@@ -694,8 +694,8 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
     // Below the casing (the floor beside a bin) counts as casing, or the
     // blur would drag a rim's top down toward the floor 300 mm below.
     cv::Mat1f height = cv::max(raw_height, 0.0f);
-    const double sigma_px = 1.5 / mm_per_px;
-    cv::GaussianBlur(height, height, cv::Size(odd_at_least_3(4 * sigma_px), odd_at_least_3(4 * sigma_px)), sigma_px);
+    const int box = odd_at_least_3(5.0 / mm_per_px); // a 5 mm box: about a Gaussian of 1.5 mm
+    cv::blur(height, height, cv::Size(box, box));
     // Rims and walls are long and level; a row of caps rises and falls.
     // A pixel is level along x (or y) when the height 2 px either side
     // differs by less than the level step; runs of tall level pixels longer
@@ -1139,7 +1139,7 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
     // and both terms dip at the crease or waist between touching caps.
     if (config.edge_distance_weight > 0) {
         cv::Mat1f dist;
-        cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_5); // within 2 % of exact
+        cv::distanceTransform(fg, dist, cv::DIST_L2, cv::DIST_MASK_3); // a shaping term: 3x3 chamfer will do
         // Capped, so that inside a large patch of touching caps (no casing
         // near) the heights alone decide, not the patch's own centre.
         const double cap_px = config.edge_distance_cap_mm / mm_per_px;

@@ -70,7 +70,8 @@ struct SegmentConfig {
                                          //   shaded sides and misses 16 % of cap pixels)
     double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
     double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge ...
-    double edge_distance_cap_mm = 15.0;  //   ... counted up to this distance
+    double edge_distance_cap_mm = 20.0;  //   ... counted up to this distance (15 left the flat tops of
+                                         //   open caps to noise: split in up to four; 20 on seed 12: 4 -> 1 FP)
     double shape_dynamic_mm = 6.0;       // up to this dynamic, two basins whose union is one disc merge
     double merge_solidity = 0.94;        //   (area over convex hull: a disc of pixels ~0.975, two touching
                                          //   caps 0.92-0.955; on dense beds, seed 12, 0.96 left 22 caps

@@ -117,3 +117,25 @@ TEST_CASE("Dense bed (more clusters, more noise): the targets hold", "[sim][segm
     REQUIRE(r.ours.gt_caps > 200); // a crowded bed: most caps touch a neighbour
     check_targets(r.ours);
 }
+
+TEST_CASE("A scan whose depth frames are all zero goes through with warnings, no caps", "[sim][segment-accuracy][bad-input]") {
+    app::Config config = app::default_config();
+    config.simulator.seed = 31;
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const auto info = app::capture_info(config, "");
+    const app::SimulatedScan scan = sim.scan(1, 36.0, 0);
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, cv::Mat::zeros(f.image.depth.size(), CV_16UC1), f.rail_mm});
+    storage::ScanInfo si;
+    si.scan_id = "000001";
+    si.started_at = "2025-03-18T08:00:00Z";
+    const app::ProcessedScan p =
+        app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
+    CHECK(p.exported.mushrooms.empty());
+    CHECK(p.exported.labels.size() == p.exported.mosaic.size());
+    std::string warnings;
+    for (const auto& w : p.exported.warnings)
+        warnings += w + "\n";
+    CHECK_THAT(warnings, Catch::Matchers::Contains("segment: the mosaic has no depth at all"));
+}

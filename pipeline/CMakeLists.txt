@@ -4,6 +4,8 @@ add_library(capwatch_pipeline STATIC
   src/stitch.cpp
   src/segment.cpp
   src/overlay.cpp
+  src/assignment.cpp
+  src/track.cpp
 )
 target_include_directories(capwatch_pipeline PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(capwatch_pipeline PUBLIC capwatch::opencv PRIVATE capwatch_warnings)

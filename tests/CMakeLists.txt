@@ -33,7 +33,7 @@ capwatch_add_test(test_storage
   LIBS capwatch::storage nlohmann_json::nlohmann_json)
 capwatch_add_test(test_pipeline
   SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
-          pipeline/test_segment_input.cpp
+          pipeline/test_segment_input.cpp pipeline/test_track.cpp
   LIBS capwatch::pipeline)
 capwatch_add_test(test_drivers
   SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp

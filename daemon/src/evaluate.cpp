@@ -1,8 +1,11 @@
 #include "capwatch/daemon/evaluate.h"
 
+#include "capwatch/pipeline/assignment.h"
+
 #include <algorithm>
 #include <cmath>
 #include <map>
+#include <set>
 #include <unordered_map>
 
 namespace capwatch::app {
@@ -152,6 +155,12 @@ ScanScore score_scan(const storage::GroundTruth& truth, const storage::ScanExpor
     }
     std::sort(s.missed_ids.begin(), s.missed_ids.end());
     std::sort(s.false_positive_ids.begin(), s.false_positive_ids.end());
+    for (const auto& [g, a] : gt_area)
+        if (!ignored(g))
+            s.counted_truth_ids.push_back(g);
+    std::sort(s.counted_truth_ids.begin(), s.counted_truth_ids.end());
+    s.truth_harvested_ids = truth.harvested_ids;
+    s.export_harvested_ids = prediction.harvested_ids;
     return s;
 }
 
@@ -169,6 +178,74 @@ void EvalSummary::add(ScanScore score) {
     append(height_error_mm, score.height_error_mm);
     append(centroid_error_mm, score.centroid_error_mm);
     scans.push_back(std::move(score));
+}
+
+TrackingFigures EvalSummary::tracking() const {
+    TrackingFigures f;
+    // Per mushroom: the export id matched in each scan it is counted in (0: none).
+    std::map<int, std::vector<int>> sequence;
+    std::map<int, std::set<int>> truths_of_export; // export id -> truth ids it was matched to
+    std::map<std::pair<int, int>, long> together;  // (truth, export) -> scans matched
+    long truth_detections = 0, export_detections = 0;
+    for (size_t k = 0; k < scans.size(); ++k) {
+        const ScanScore& s = scans[k];
+        std::map<int, int> match(s.matches.begin(), s.matches.end());
+        for (const int g : s.counted_truth_ids) {
+            const auto it = match.find(g);
+            sequence[g].push_back(it == match.end() ? 0 : it->second);
+        }
+        for (const auto& [g, p] : s.matches) {
+            truths_of_export[p].insert(g);
+            ++together[{g, p}];
+        }
+        truth_detections += static_cast<long>(s.counted_truth_ids.size());
+        export_detections += s.at50.tp + s.at50.fp; // the counted ones: not those on caps under the floor
+        // Harvests: picked since the last scan and matched in it.
+        if (k > 0) {
+            std::map<int, int> before(scans[k - 1].matches.begin(), scans[k - 1].matches.end());
+            const std::set<int> reported(s.export_harvested_ids.begin(), s.export_harvested_ids.end());
+            for (const int h : s.truth_harvested_ids) {
+                const auto it = before.find(h);
+                if (it == before.end())
+                    continue;
+                ++f.harvests;
+                f.harvests_detected += reported.count(it->second) > 0;
+            }
+        }
+    }
+    for (const auto& [g, seq] : sequence) {
+        ++f.truth_tracks;
+        int last = 0;
+        bool consistent = true;
+        for (const int p : seq) {
+            if (p == 0 || (seq.front() != p))
+                consistent = false;
+            if (p != 0 && last != 0 && p != last)
+                ++f.id_switches;
+            if (p != 0)
+                last = p;
+        }
+        if (consistent && truths_of_export[seq.front()].size() == 1)
+            ++f.consistent_tracks;
+    }
+    // IDF1: the best one-to-one pairing of truth and export tracks by the
+    // scans they share.
+    std::map<int, int> truth_index, export_index;
+    std::vector<pipeline::WeightedEdge> edges;
+    for (const auto& [key, n] : together) {
+        const int gi = truth_index.try_emplace(key.first, static_cast<int>(truth_index.size())).first->second;
+        const int pi = export_index.try_emplace(key.second, static_cast<int>(export_index.size())).first->second;
+        edges.push_back({gi, pi, static_cast<double>(n)});
+    }
+    long idtp = 0;
+    for (const auto& [gi, pi] : pipeline::max_weight_matching(static_cast<int>(truth_index.size()),
+                                                              static_cast<int>(export_index.size()), edges))
+        for (const auto& e : edges)
+            if (e.left == gi && e.right == pi)
+                idtp += static_cast<long>(e.weight);
+    const long idfn = truth_detections - idtp, idfp = export_detections - idtp;
+    f.idf1 = idtp ? 2.0 * idtp / double(2 * idtp + idfp + idfn) : 0.0;
+    return f;
 }
 
 double EvalSummary::mae(const std::vector<double>& errors) {

@@ -33,7 +33,7 @@ storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id) {
 
 ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipeline::Frame>& frames,
                            const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
-                           const Config& config, double load_ms) {
+                           const Config& config, double load_ms, pipeline::Tracker* tracker) {
     ProcessedScan out;
     const auto t_stitch = Clock::now();
     out.mosaic = pipeline::stitch(frames, camera, region, to_pipeline(config.stitch));
@@ -44,16 +44,39 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
                                          to_pipeline(config.segment));
     const double segment_ms = ms_since(t_segment);
 
+    const auto t_track = Clock::now();
     storage::ScanExport& e = out.exported;
+    std::vector<int> id_of_label(out.segmentation.caps.size() + 1, 0);
+    for (const auto& cap : out.segmentation.caps)
+        id_of_label[static_cast<size_t>(cap.label)] = cap.label;
+    if (tracker) {
+        out.track = tracker->update(out.segmentation.labels, out.segmentation.caps);
+        id_of_label = out.track.id_of_label;
+        for (const auto& ev : out.track.events)
+            if (ev.kind == pipeline::TrackEventKind::Harvested)
+                e.harvested_ids.push_back(ev.id);
+    }
+    // Labels become ids (lookup table; ids fit 16 bits, as the contract's PNG does).
+    cv::Mat1w ids(out.segmentation.labels.size());
+    const cv::Mat1i labels = out.segmentation.labels;
+    for (int y = 0; y < labels.rows; ++y)
+        for (int x = 0; x < labels.cols; ++x)
+            ids(y, x) = static_cast<uint16_t>(id_of_label[static_cast<size_t>(labels(y, x))]);
+    const double track_ms = ms_since(t_track);
+
     e.scan_id = scan.scan_id;
     e.started_at = scan.started_at;
     e.raster = to_storage(out.mosaic.raster);
-    for (const auto& cap : out.segmentation.caps)
-        e.mushrooms.push_back(to_export(cap, cap.label));
-    out.segmentation.labels.convertTo(e.labels, CV_16U);
+    std::vector<int> drawn_ids;
+    for (const auto& cap : out.segmentation.caps) {
+        const int id = id_of_label[static_cast<size_t>(cap.label)];
+        e.mushrooms.push_back(to_export(cap, id));
+        drawn_ids.push_back(id);
+    }
+    e.labels = ids;
     e.mosaic = out.mosaic.rgb;
-    e.overlay = pipeline::draw_overlay(out.mosaic.rgb, out.segmentation.labels);
-    e.timing_ms = {{"load", load_ms}, {"stitch", stitch_ms}, {"segment", segment_ms}, {"track", 0.0}};
+    e.overlay = pipeline::draw_overlay(out.mosaic.rgb, out.segmentation.labels, drawn_ids);
+    e.timing_ms = {{"load", load_ms}, {"stitch", stitch_ms}, {"segment", segment_ms}, {"track", track_ms}};
     for (const auto& w : out.mosaic.warnings)
         e.warnings.push_back("stitch: " + w);
     for (const auto& w : out.segmentation.warnings)

@@ -118,6 +118,7 @@ std::string scan_json(const ScanExport& scan) {
                         {"circularity", round3(m.circularity)},
                         {"flatness", round3(m.flatness)},
                         {"hidden_share", round3(m.hidden_share)}});
+    j["harvested_ids"] = scan.harvested_ids;
     Json& timing = j["timing_ms"] = Json::object();
     for (const auto& [name, ms] : scan.timing_ms)
         timing[name] = round3(ms);
@@ -215,6 +216,16 @@ ScanExport read_scan_export(const fs::path& scan_dir, bool with_images) {
         extra("flatness", e.flatness);
         extra("hidden_share", e.hidden_share);
         scan.mushrooms.push_back(e);
+    }
+    if (j.contains("harvested_ids")) {
+        const Json& h = j["harvested_ids"];
+        if (!h.is_array())
+            top.fail("harvested_ids", "expected an array of ids");
+        for (const Json& id : h) {
+            if (!id.is_number_integer() || id.get<long long>() < 1 || id.get<long long>() > 65535)
+                top.fail("harvested_ids", "expected ids in [1, 65535], got " + id.dump());
+            scan.harvested_ids.push_back(id.get<int>());
+        }
     }
     const JsonFields timing = top.object("timing_ms");
     for (const auto& [name, value] : timing.node().items()) {

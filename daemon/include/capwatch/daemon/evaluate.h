@@ -46,6 +46,22 @@ struct ScanScore {
     std::vector<std::pair<int, int>> matches; // (truth id, export id) at IoU >= 0.5
     std::vector<int> false_positive_ids;      // export ids matched to nothing at 0.5
     std::vector<int> missed_ids;              // truth ids not found at 0.5
+    std::vector<int> counted_truth_ids;       // truth caps visible and over the area floor
+    std::vector<int> truth_harvested_ids;     // picked since the previous scan (gt.yaml)
+    std::vector<int> export_harvested_ids;    // what the export says it saw picked
+};
+
+// Identity figures over a sequence of scans (in order), from the per-scan
+// matches at IoU >= 0.5.
+struct TrackingFigures {
+    long truth_tracks = 0;      // mushrooms counted in at least one scan
+    long consistent_tracks = 0; // one export id through every scan it is counted in, no gap, not shared
+    long id_switches = 0;       // changes of export id along a mushroom's matches
+    double idf1 = 0;            // identity F1 (Ristani et al. 2016) over all scans
+    long harvests = 0;          // picked caps that were matched the scan before
+    long harvests_detected = 0; //   ... whose export id was reported harvested in the scan they went
+    double consistency() const { return truth_tracks ? double(consistent_tracks) / double(truth_tracks) : 1.0; }
+    double harvest_recall() const { return harvests ? double(harvests_detected) / double(harvests) : 1.0; }
 };
 
 // `labels` of the export resampled onto the truth's raster (CV_16U, truth size).
@@ -62,6 +78,7 @@ struct EvalSummary {
     std::vector<double> diameter_error_mm, height_error_mm, centroid_error_mm;
     void add(ScanScore score);
     static double mae(const std::vector<double>& errors);
+    TrackingFigures tracking() const;
 };
 
 } // namespace capwatch::app

@@ -5,6 +5,7 @@
 #include "capwatch/daemon/config.h"
 #include "capwatch/pipeline/segment.h"
 #include "capwatch/pipeline/stitch.h"
+#include "capwatch/pipeline/track.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/scan_export.h"
 
@@ -15,13 +16,15 @@ namespace capwatch::app {
 struct ProcessedScan {
     pipeline::Mosaic mosaic;
     pipeline::Segmentation segmentation;
-    storage::ScanExport exported;   // labels with ids 1..N in segmentation order (no tracking yet)
+    pipeline::TrackUpdate track;    // empty without a tracker
+    storage::ScanExport exported;   // labels hold the tracker's ids (1..N in segmentation order without one)
 };
 
-// `load_ms`: how long reading the frames took, reported apart.
+// `load_ms`: how long reading the frames took, reported apart. With a
+// `tracker`, caps get its ids and the export lists what it saw picked.
 ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipeline::Frame>& frames,
                            const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
-                           const Config& config, double load_ms);
+                           const Config& config, double load_ms, pipeline::Tracker* tracker = nullptr);
 
 // The export's mushroom record of a measured cap.
 storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id);

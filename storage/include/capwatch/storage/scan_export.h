@@ -44,6 +44,7 @@ struct ScanExport {
     std::string started_at;                  // ISO 8601 UTC
     RasterInfo raster;                       // maps labels.png and mosaic.png to bed mm
     std::vector<ExportMushroom> mushrooms;
+    std::vector<int> harvested_ids;          // beyond the contract: ids the tracker saw picked since the last scan
     std::vector<std::pair<std::string, double>> timing_ms; // load, stitch, segment, track, store, total
     std::vector<std::string> warnings;
     cv::Mat labels;   // CV_16UC1

@@ -1,0 +1,136 @@
+#pragma once
+// The growth database: every scan, every mushroom, one observation per
+// mushroom per scan, and the events between. SQLite, one file.
+//
+// Durability: WAL journal, foreign keys on, synchronous=FULL (a scan every
+// 10 minutes can afford an fsync), a busy timeout for readers beside the
+// daemon. Everything for one scan commits in one transaction with its scan
+// row, so a power cut leaves the whole scan or none of it. The schema is
+// versioned by PRAGMA user_version and migrated one step at a time, each
+// step in its own transaction. Statements are prepared with bound values
+// only. Errors throw DbError naming the file and what SQLite said.
+
+#include "capwatch/storage/errors.h"
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+struct sqlite3;
+struct sqlite3_stmt;
+
+namespace capwatch::storage {
+
+class DbError : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
+// Asked for something that is not there (an unknown mushroom id).
+class NotFound : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
+inline constexpr int kGrowthDbVersion = 1;
+
+struct ScanRecord {
+    std::string scan_id;          // as in the capture set
+    std::string started_at;       // ISO 8601 UTC
+    std::string finished_at;
+    double started_s = 0;         // the same as seconds since the epoch, for arithmetic
+    std::string status = "ok";    // ok | partial | failed
+    std::string reason;           // why, unless ok
+    int frames = 0;
+    std::string timing_json;      // timing_ms as in scan.json
+    std::string pipeline_version;
+    std::string config_hash;
+    std::string export_dir;       // where its scan export was written
+};
+
+struct ObservationRecord {
+    int mushroom_id = 0;
+    double x_mm = 0, y_mm = 0;
+    double diameter_mm = 0, feret_mm = 0, height_mm = 0, area_mm2 = 0, flatness = 0;
+    std::vector<uint8_t> outline; // compact outline: radius per sector, 0.5 mm units
+};
+
+struct EventRecord {
+    int mushroom_id = 0;
+    std::string kind;             // appeared | harvested | missing | lost | refound
+};
+
+struct MushroomState {
+    int id = 0;
+    std::string state;            // growing | ready | harvested | lost
+};
+
+struct MushroomRow {
+    int id = 0;
+    std::string state;
+    std::string first_seen, last_seen;   // scan start times
+    double last_seen_s = 0;
+    double diameter_mm = 0, height_mm = 0, flatness = 0;  // latest observation
+    double x_mm = 0, y_mm = 0;
+    int observations = 0;
+};
+
+struct ObservationRow {
+    std::string scan_id, started_at;
+    double started_s = 0;
+    double x_mm = 0, y_mm = 0, diameter_mm = 0, feret_mm = 0, height_mm = 0, area_mm2 = 0, flatness = 0;
+};
+
+struct ScanRow {
+    std::string scan_id, started_at, finished_at, status, reason;
+    int frames = 0, mushrooms = 0;
+    std::string timing_json;
+};
+
+class GrowthDb {
+public:
+    // Opens (creating and migrating when writable) the database at `file`.
+    // Throws DbError: not SQLite, a newer schema than this build knows, or
+    // a file that cannot be opened.
+    static GrowthDb open(const std::filesystem::path& file, bool read_only = false);
+    GrowthDb(GrowthDb&&) noexcept;
+    GrowthDb& operator=(GrowthDb&&) noexcept;
+    ~GrowthDb();
+
+    int schema_version() const;
+    const std::filesystem::path& file() const { return m_file; }
+
+    bool has_scan(const std::string& scan_id) const;
+    // One transaction: the scan, its observations, events and the states of
+    // the mushrooms it touched. New mushroom ids are created as needed.
+    void store_scan(const ScanRecord& scan, const std::vector<ObservationRecord>& observations,
+                    const std::vector<EventRecord>& events, const std::vector<MushroomState>& states);
+
+    std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state = std::nullopt) const;
+    std::vector<ObservationRow> history(int mushroom_id) const; // throws NotFound
+    std::vector<ScanRow> scans(int last = 0) const;             // all when 0, newest last
+    // Open tracks to resume a tracker: growing or ready mushrooms with their
+    // last observation and scans since (by the scan count).
+    std::vector<MushroomRow> open_mushrooms() const;
+    int max_mushroom_id() const;
+    long observation_count() const;
+    // Caps the file at `pages` database pages, so a write past it fails as
+    // on a full disk (SQLITE_FULL). For tests, and for a hard size limit.
+    void set_max_pages(long pages);
+    // PRAGMA integrity_check: "ok" when sound.
+    std::string integrity() const;
+
+private:
+    GrowthDb() = default;
+    void exec(const char* sql) const;
+    void migrate();
+
+    struct Handle;
+    std::unique_ptr<Handle> m_handle;
+    std::filesystem::path m_file;
+};
+
+} // namespace capwatch::storage

@@ -1,0 +1,384 @@
+#include "capwatch/storage/growth_db.h"
+
+#include <sqlite3.h>
+
+#include <cmath>
+#include <utility>
+
+namespace capwatch::storage {
+namespace fs = std::filesystem;
+
+namespace {
+
+// Millimetres are stored as integers of 0.1 mm: SQLite keeps small
+// integers in 1-3 bytes where a REAL takes 8, which halves a year's file.
+int64_t dmm(double mm) { return static_cast<int64_t>(std::llround(mm * 10.0)); }
+double mm_of(int64_t d) { return static_cast<double>(d) / 10.0; }
+
+// The schema, one step per version: steps[v] takes version v to v + 1.
+const char* const kMigrations[] = {
+    R"sql(
+    CREATE TABLE scans (
+      seq              INTEGER PRIMARY KEY,
+      scan_id          TEXT NOT NULL UNIQUE,
+      started_at       TEXT NOT NULL,
+      finished_at      TEXT NOT NULL,
+      started_s        REAL NOT NULL,
+      status           TEXT NOT NULL CHECK (status IN ('ok', 'partial', 'failed')),
+      reason           TEXT NOT NULL DEFAULT '',
+      frames           INTEGER NOT NULL,
+      timing_json      TEXT NOT NULL,
+      pipeline_version TEXT NOT NULL,
+      config_hash      TEXT NOT NULL,
+      export_dir       TEXT NOT NULL
+    );
+    CREATE TABLE mushrooms (
+      id         INTEGER PRIMARY KEY,
+      first_scan INTEGER NOT NULL REFERENCES scans(seq),
+      last_scan  INTEGER NOT NULL REFERENCES scans(seq),
+      state      TEXT NOT NULL CHECK (state IN ('growing', 'ready', 'harvested', 'lost'))
+    );
+    CREATE INDEX mushrooms_by_state ON mushrooms(state);
+    CREATE TABLE observations (
+      mushroom_id    INTEGER NOT NULL REFERENCES mushrooms(id),
+      scan           INTEGER NOT NULL REFERENCES scans(seq),
+      x_dmm          INTEGER NOT NULL,
+      y_dmm          INTEGER NOT NULL,
+      diameter_dmm   INTEGER NOT NULL,
+      feret_dmm      INTEGER NOT NULL,
+      height_dmm     INTEGER NOT NULL,
+      area_mm2       INTEGER NOT NULL,
+      flatness_milli INTEGER NOT NULL,
+      outline        BLOB,
+      PRIMARY KEY (mushroom_id, scan)
+    ) WITHOUT ROWID;
+    CREATE TABLE events (
+      id          INTEGER PRIMARY KEY,
+      scan        INTEGER NOT NULL REFERENCES scans(seq),
+      mushroom_id INTEGER NOT NULL REFERENCES mushrooms(id),
+      kind        TEXT NOT NULL CHECK (kind IN ('appeared', 'harvested', 'missing', 'lost', 'refound'))
+    );
+    CREATE INDEX events_by_mushroom ON events(mushroom_id);
+    )sql",
+};
+static_assert(std::size(kMigrations) == kGrowthDbVersion);
+
+} // namespace
+
+struct GrowthDb::Handle {
+    sqlite3* db = nullptr;
+    ~Handle() {
+        if (db)
+            sqlite3_close_v2(db); // statements are finalised by their owners first
+    }
+};
+
+namespace {
+
+// A prepared statement, finalised on every path.
+class Statement {
+public:
+    Statement(sqlite3* db, const char* sql, const fs::path& file) : m_db(db), m_file(file) {
+        if (sqlite3_prepare_v2(db, sql, -1, &m_stmt, nullptr) != SQLITE_OK)
+            fail("prepare");
+    }
+    ~Statement() { sqlite3_finalize(m_stmt); }
+    Statement(const Statement&) = delete;
+    Statement& operator=(const Statement&) = delete;
+
+    Statement& bind(int i, int64_t v) { return check(sqlite3_bind_int64(m_stmt, i, v)); }
+    Statement& bind(int i, int v) { return bind(i, static_cast<int64_t>(v)); }
+    Statement& bind(int i, double v) { return check(sqlite3_bind_double(m_stmt, i, v)); }
+    Statement& bind(int i, const std::string& v) {
+        return check(sqlite3_bind_text(m_stmt, i, v.c_str(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
+    }
+    Statement& bind(int i, const std::vector<uint8_t>& v) {
+        return check(sqlite3_bind_blob(m_stmt, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
+    }
+    // True while there is a row.
+    bool step() {
+        const int rc = sqlite3_step(m_stmt);
+        if (rc == SQLITE_ROW)
+            return true;
+        if (rc != SQLITE_DONE)
+            fail("step");
+        return false;
+    }
+    void run() {
+        while (step()) {
+        }
+        sqlite3_reset(m_stmt);
+        sqlite3_clear_bindings(m_stmt);
+    }
+    int64_t integer(int col) const { return sqlite3_column_int64(m_stmt, col); }
+    double real(int col) const { return sqlite3_column_double(m_stmt, col); }
+    std::string text(int col) const {
+        const auto* t = sqlite3_column_text(m_stmt, col);
+        return t ? reinterpret_cast<const char*>(t) : "";
+    }
+
+private:
+    Statement& check(int rc) {
+        if (rc != SQLITE_OK)
+            fail("bind");
+        return *this;
+    }
+    [[noreturn]] void fail(const char* what) const {
+        throw DbError(m_file.string() + ": " + what + ": " + sqlite3_errmsg(m_db));
+    }
+    sqlite3* m_db;
+    sqlite3_stmt* m_stmt = nullptr;
+    const fs::path& m_file;
+};
+
+} // namespace
+
+GrowthDb::GrowthDb(GrowthDb&&) noexcept = default;
+GrowthDb& GrowthDb::operator=(GrowthDb&&) noexcept = default;
+GrowthDb::~GrowthDb() = default;
+
+void GrowthDb::exec(const char* sql) const {
+    char* message = nullptr;
+    if (sqlite3_exec(m_handle->db, sql, nullptr, nullptr, &message) != SQLITE_OK) {
+        const std::string text = message ? message : sqlite3_errmsg(m_handle->db);
+        sqlite3_free(message);
+        throw DbError(m_file.string() + ": " + text);
+    }
+}
+
+int GrowthDb::schema_version() const {
+    Statement s(m_handle->db, "PRAGMA user_version", m_file);
+    return s.step() ? static_cast<int>(s.integer(0)) : 0;
+}
+
+GrowthDb GrowthDb::open(const fs::path& file, bool read_only) {
+    GrowthDb g;
+    g.m_file = file;
+    g.m_handle = std::make_unique<Handle>();
+    std::error_code ec;
+    if (read_only && !fs::exists(file, ec))
+        throw DbError(file.string() + ": no such database");
+    const int flags = read_only ? SQLITE_OPEN_READONLY : (SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE);
+    if (sqlite3_open_v2(file.string().c_str(), &g.m_handle->db, flags | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK)
+        throw DbError(file.string() + ": cannot open: " +
+                      (g.m_handle->db ? sqlite3_errmsg(g.m_handle->db) : "out of memory"));
+    sqlite3_busy_timeout(g.m_handle->db, 5000);
+    sqlite3_extended_result_codes(g.m_handle->db, 1);
+    // The first read tells a database from any other file.
+    int version = 0;
+    try {
+        version = g.schema_version();
+        Statement probe(g.m_handle->db, "SELECT count(*) FROM sqlite_master", file);
+        probe.step();
+    } catch (const DbError& e) {
+        throw DbError(file.string() + ": not a capwatch growth database (" + e.what() + ")");
+    }
+    if (version > kGrowthDbVersion)
+        throw DbError(file.string() + ": schema version " + std::to_string(version) +
+                      " is newer than this capwatch knows (" + std::to_string(kGrowthDbVersion) +
+                      "); use a newer capwatch");
+    g.exec("PRAGMA foreign_keys = ON");
+    if (read_only) {
+        if (version < kGrowthDbVersion)
+            throw DbError(file.string() + ": schema version " + std::to_string(version) +
+                          " needs migrating; open it writable once");
+        return g;
+    }
+    if (sqlite3_db_readonly(g.m_handle->db, "main") == 1)
+        throw DbError(file.string() + ": the database is read-only (file or folder permissions)");
+    g.exec("PRAGMA journal_mode = WAL");
+    g.exec("PRAGMA synchronous = FULL");
+    g.migrate();
+    return g;
+}
+
+void GrowthDb::migrate() {
+    for (int v = schema_version(); v < kGrowthDbVersion; ++v) {
+        exec("BEGIN IMMEDIATE");
+        try {
+            exec(kMigrations[v]);
+            exec(("PRAGMA user_version = " + std::to_string(v + 1)).c_str());
+            exec("COMMIT");
+        } catch (...) {
+            sqlite3_exec(m_handle->db, "ROLLBACK", nullptr, nullptr, nullptr);
+            throw;
+        }
+    }
+}
+
+bool GrowthDb::has_scan(const std::string& scan_id) const {
+    Statement s(m_handle->db, "SELECT 1 FROM scans WHERE scan_id = ?", m_file);
+    s.bind(1, scan_id);
+    return s.step();
+}
+
+void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationRecord>& observations,
+                          const std::vector<EventRecord>& events, const std::vector<MushroomState>& states) {
+    sqlite3* db = m_handle->db;
+    exec("BEGIN IMMEDIATE");
+    try {
+        Statement add_scan(db,
+                           "INSERT INTO scans (scan_id, started_at, finished_at, started_s, status, reason, frames, "
+                           "timing_json, pipeline_version, config_hash, export_dir) "
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                           m_file);
+        add_scan.bind(1, scan.scan_id).bind(2, scan.started_at).bind(3, scan.finished_at).bind(4, scan.started_s);
+        add_scan.bind(5, scan.status).bind(6, scan.reason).bind(7, scan.frames).bind(8, scan.timing_json);
+        add_scan.bind(9, scan.pipeline_version).bind(10, scan.config_hash).bind(11, scan.export_dir);
+        add_scan.run();
+        const int64_t seq = sqlite3_last_insert_rowid(db);
+
+        Statement add_mushroom(db,
+                               "INSERT INTO mushrooms (id, first_scan, last_scan, state) VALUES (?, ?, ?, 'growing') "
+                               "ON CONFLICT(id) DO UPDATE SET last_scan = excluded.last_scan",
+                               m_file);
+        Statement add_obs(db,
+                          "INSERT INTO observations (mushroom_id, scan, x_dmm, y_dmm, diameter_dmm, feret_dmm, "
+                          "height_dmm, area_mm2, flatness_milli, outline) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                          m_file);
+        for (const ObservationRecord& o : observations) {
+            add_mushroom.bind(1, o.mushroom_id).bind(2, seq).bind(3, seq);
+            add_mushroom.run();
+            add_obs.bind(1, o.mushroom_id).bind(2, seq).bind(3, dmm(o.x_mm)).bind(4, dmm(o.y_mm));
+            add_obs.bind(5, dmm(o.diameter_mm)).bind(6, dmm(o.feret_mm)).bind(7, dmm(o.height_mm));
+            add_obs.bind(8, static_cast<int64_t>(std::llround(o.area_mm2)));
+            add_obs.bind(9, static_cast<int64_t>(std::llround(o.flatness * 1000.0))).bind(10, o.outline);
+            add_obs.run();
+        }
+        Statement add_event(db, "INSERT INTO events (scan, mushroom_id, kind) VALUES (?, ?, ?)", m_file);
+        for (const EventRecord& e : events) {
+            add_event.bind(1, seq).bind(2, e.mushroom_id).bind(3, e.kind);
+            add_event.run();
+        }
+        Statement set_state(db, "UPDATE mushrooms SET state = ? WHERE id = ?", m_file);
+        for (const MushroomState& m : states) {
+            set_state.bind(1, m.state).bind(2, m.id);
+            set_state.run();
+        }
+        exec("COMMIT");
+    } catch (...) {
+        sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr); // nothing of the scan stays
+        throw;
+    }
+}
+
+namespace {
+
+constexpr const char* kMushroomColumns =
+    "SELECT m.id, m.state, f.started_at, l.started_at, l.started_s, o.diameter_dmm, o.height_dmm, o.flatness_milli, "
+    "o.x_dmm, o.y_dmm, (SELECT count(*) FROM observations c WHERE c.mushroom_id = m.id) "
+    "FROM mushrooms m JOIN scans f ON f.seq = m.first_scan JOIN scans l ON l.seq = m.last_scan "
+    "LEFT JOIN observations o ON o.mushroom_id = m.id AND o.scan = m.last_scan ";
+
+MushroomRow mushroom_of(const Statement& s) {
+    MushroomRow r;
+    r.id = static_cast<int>(s.integer(0));
+    r.state = s.text(1);
+    r.first_seen = s.text(2);
+    r.last_seen = s.text(3);
+    r.last_seen_s = s.real(4);
+    r.diameter_mm = mm_of(s.integer(5));
+    r.height_mm = mm_of(s.integer(6));
+    r.flatness = static_cast<double>(s.integer(7)) / 1000.0;
+    r.x_mm = mm_of(s.integer(8));
+    r.y_mm = mm_of(s.integer(9));
+    r.observations = static_cast<int>(s.integer(10));
+    return r;
+}
+
+} // namespace
+
+std::vector<MushroomRow> GrowthDb::mushrooms(const std::optional<std::string>& state) const {
+    const std::string sql = std::string(kMushroomColumns) + (state ? "WHERE m.state = ? " : "") + "ORDER BY m.id";
+    Statement s(m_handle->db, sql.c_str(), m_file);
+    if (state)
+        s.bind(1, *state);
+    std::vector<MushroomRow> out;
+    while (s.step())
+        out.push_back(mushroom_of(s));
+    return out;
+}
+
+std::vector<MushroomRow> GrowthDb::open_mushrooms() const {
+    const std::string sql = std::string(kMushroomColumns) + "WHERE m.state IN ('growing', 'ready') ORDER BY m.id";
+    Statement s(m_handle->db, sql.c_str(), m_file);
+    std::vector<MushroomRow> out;
+    while (s.step())
+        out.push_back(mushroom_of(s));
+    return out;
+}
+
+std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
+    {
+        Statement exists(m_handle->db, "SELECT 1 FROM mushrooms WHERE id = ?", m_file);
+        exists.bind(1, mushroom_id);
+        if (!exists.step())
+            throw NotFound("no mushroom " + std::to_string(mushroom_id) + " in " + m_file.string());
+    }
+    Statement s(m_handle->db,
+                "SELECT s.scan_id, s.started_at, s.started_s, o.x_dmm, o.y_dmm, o.diameter_dmm, o.feret_dmm, "
+                "o.height_dmm, o.area_mm2, o.flatness_milli FROM observations o JOIN scans s ON s.seq = o.scan "
+                "WHERE o.mushroom_id = ? ORDER BY o.scan",
+                m_file);
+    s.bind(1, mushroom_id);
+    std::vector<ObservationRow> out;
+    while (s.step()) {
+        ObservationRow r;
+        r.scan_id = s.text(0);
+        r.started_at = s.text(1);
+        r.started_s = s.real(2);
+        r.x_mm = mm_of(s.integer(3));
+        r.y_mm = mm_of(s.integer(4));
+        r.diameter_mm = mm_of(s.integer(5));
+        r.feret_mm = mm_of(s.integer(6));
+        r.height_mm = mm_of(s.integer(7));
+        r.area_mm2 = static_cast<double>(s.integer(8));
+        r.flatness = static_cast<double>(s.integer(9)) / 1000.0;
+        out.push_back(r);
+    }
+    return out;
+}
+
+std::vector<ScanRow> GrowthDb::scans(int last) const {
+    Statement s(m_handle->db,
+                "SELECT * FROM (SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, "
+                "s.timing_json, (SELECT count(*) FROM observations o WHERE o.scan = s.seq), s.seq FROM scans s "
+                "ORDER BY s.seq DESC LIMIT ?) ORDER BY 9",
+                m_file);
+    s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
+    std::vector<ScanRow> out;
+    while (s.step()) {
+        ScanRow r;
+        r.scan_id = s.text(0);
+        r.started_at = s.text(1);
+        r.finished_at = s.text(2);
+        r.status = s.text(3);
+        r.reason = s.text(4);
+        r.frames = static_cast<int>(s.integer(5));
+        r.timing_json = s.text(6);
+        r.mushrooms = static_cast<int>(s.integer(7));
+        out.push_back(r);
+    }
+    return out;
+}
+
+int GrowthDb::max_mushroom_id() const {
+    Statement s(m_handle->db, "SELECT coalesce(max(id), 0) FROM mushrooms", m_file);
+    return s.step() ? static_cast<int>(s.integer(0)) : 0;
+}
+
+void GrowthDb::set_max_pages(long pages) {
+    exec(("PRAGMA max_page_count = " + std::to_string(pages)).c_str());
+}
+
+std::string GrowthDb::integrity() const {
+    Statement s(m_handle->db, "PRAGMA integrity_check", m_file);
+    return s.step() ? s.text(0) : "";
+}
+
+long GrowthDb::observation_count() const {
+    Statement s(m_handle->db, "SELECT count(*) FROM observations", m_file);
+    return s.step() ? static_cast<long>(s.integer(0)) : 0;
+}
+
+} // namespace capwatch::storage

@@ -1,0 +1,152 @@
+#include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/growth_db.h"
+
+#include "temp_dir.h"
+
+#include <catch2/catch.hpp>
+#include <sqlite3.h>
+
+#include <fstream>
+
+using namespace capwatch::storage;
+using capwatch::testing::TempDir;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+ScanRecord scan_record(int k) {
+    ScanRecord s;
+    s.scan_id = scan_id_of(k);
+    s.started_at = "2025-03-18T08:" + std::string(k < 10 ? "0" : "") + std::to_string(k) + ":00Z";
+    s.finished_at = s.started_at;
+    s.started_s = 1742284800.0 + 600.0 * k;
+    s.frames = 17;
+    s.timing_json = "{\"total\": 200}";
+    s.pipeline_version = "test";
+    s.config_hash = "abc";
+    s.export_dir = "/tmp/x";
+    return s;
+}
+
+std::vector<ObservationRecord> observations(int k, int count) {
+    std::vector<ObservationRecord> out;
+    for (int id = 1; id <= count; ++id) {
+        ObservationRecord o;
+        o.mushroom_id = id;
+        o.x_mm = 10.0 * id;
+        o.y_mm = -5.25;
+        o.diameter_mm = 20.0 + k + 0.1 * id;
+        o.feret_mm = o.diameter_mm + 1;
+        o.height_mm = 15.3;
+        o.area_mm2 = 314.0;
+        o.flatness = 0.7;
+        o.outline = std::vector<uint8_t>(16, 40);
+        out.push_back(o);
+    }
+    return out;
+}
+
+// Runs one statement on the file outside capwatch, as another tool would.
+void raw_exec(const fs::path& file, const std::string& sql) {
+    sqlite3* db = nullptr;
+    REQUIRE(sqlite3_open(file.string().c_str(), &db) == SQLITE_OK);
+    REQUIRE(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr) == SQLITE_OK);
+    sqlite3_close(db);
+}
+
+} // namespace
+
+TEST_CASE("growth db: scans, observations and histories round-trip", "[db]") {
+    TempDir dir("db");
+    const fs::path file = dir / "growth.db";
+    {
+        GrowthDb db = GrowthDb::open(file);
+        CHECK(db.schema_version() == kGrowthDbVersion);
+        for (int k = 1; k <= 3; ++k)
+            db.store_scan(scan_record(k), observations(k, k == 2 ? 2 : 3), {{1, k == 1 ? "appeared" : "refound"}},
+                          {{3, k == 3 ? "ready" : "growing"}});
+        CHECK(db.has_scan("000002"));
+        CHECK_FALSE(db.has_scan("000009"));
+    }
+    const GrowthDb db = GrowthDb::open(file, true);
+    const auto h = db.history(3);
+    REQUIRE(h.size() == 2); // mushroom 3 missed scan 2
+    CHECK(h[0].scan_id == "000001");
+    CHECK(h[1].diameter_mm == Approx(23.3));
+    CHECK(h[1].y_mm == Approx(-5.3)); // kept at 0.1 mm
+    CHECK(h[1].flatness == Approx(0.7));
+    const auto all = db.mushrooms();
+    REQUIRE(all.size() == 3);
+    CHECK(all[2].state == "ready");
+    CHECK(all[2].observations == 2);
+    CHECK(all[2].first_seen == scan_record(1).started_at);
+    CHECK(all[2].last_seen == scan_record(3).started_at);
+    CHECK(db.mushrooms(std::string("ready")).size() == 1);
+    const auto scans = db.scans(2);
+    REQUIRE(scans.size() == 2);
+    CHECK(scans[0].scan_id == "000002");
+    CHECK(scans[0].mushrooms == 2);
+    CHECK(db.max_mushroom_id() == 3);
+    CHECK(db.observation_count() == 8);
+    CHECK_THROWS_AS(db.history(42), NotFound);
+    CHECK_THROWS_WITH(db.history(42), Contains("no mushroom 42"));
+}
+
+TEST_CASE("growth db: a scan is stored whole or not at all", "[db][bad-input]") {
+    TempDir dir("db");
+    GrowthDb db = GrowthDb::open(dir / "growth.db");
+    db.store_scan(scan_record(1), observations(1, 3), {}, {});
+    // The same scan again violates the unique scan id: nothing of it stays.
+    CHECK_THROWS_AS(db.store_scan(scan_record(1), observations(2, 5), {}, {}), DbError);
+    CHECK(db.observation_count() == 3);
+    CHECK(db.max_mushroom_id() == 3);
+    // A bad event kind fails the CHECK constraint after the observations went in: rolled back.
+    CHECK_THROWS_AS(db.store_scan(scan_record(2), observations(2, 4), {{1, "eaten"}}, {}), DbError);
+    CHECK_FALSE(db.has_scan("000002"));
+    CHECK(db.observation_count() == 3);
+
+    // A full disk (the file capped at its current size) mid-scan.
+    db.set_max_pages(8);
+    std::vector<ObservationRecord> many = observations(3, 400);
+    CHECK_THROWS_WITH(db.store_scan(scan_record(3), many, {}, {}), Contains("full"));
+    db.set_max_pages(1000000);
+    CHECK(db.observation_count() == 3);
+    CHECK_FALSE(db.has_scan("000003"));
+    CHECK(db.integrity() == "ok");
+    db.store_scan(scan_record(3), many, {}, {}); // and it works once there is room
+    CHECK(db.observation_count() == 403);
+}
+
+TEST_CASE("growth db: refuses what it cannot safely use, naming the file", "[db][bad-input]") {
+    TempDir dir("db");
+    const fs::path text = dir / "notes.db";
+    std::ofstream(text) << "this is not a database, just a grower's notes\n";
+    CHECK_THROWS_WITH(GrowthDb::open(text), Contains(text.string()) && Contains("not a capwatch growth database"));
+
+    const fs::path newer = dir / "newer.db";
+    { GrowthDb::open(newer); }
+    raw_exec(newer, "PRAGMA user_version = 99");
+    CHECK_THROWS_WITH(GrowthDb::open(newer), Contains("schema version 99") && Contains("newer"));
+
+    CHECK_THROWS_WITH(GrowthDb::open(dir / "missing.db", true), Contains("no such database"));
+
+    const fs::path file = dir / "growth.db";
+    { GrowthDb::open(file).store_scan(scan_record(1), observations(1, 2), {}, {}); }
+    GrowthDb reader = GrowthDb::open(file, true);
+    CHECK_THROWS_WITH(reader.store_scan(scan_record(2), observations(2, 2), {}, {}), Contains("readonly"));
+    CHECK(reader.observation_count() == 2);
+}
+
+TEST_CASE("growth db: an empty SQLite file is migrated to the current schema", "[db]") {
+    TempDir dir("db");
+    const fs::path file = dir / "old.db";
+    raw_exec(file, "PRAGMA user_version = 0"); // version 0: a SQLite file with no capwatch schema
+    GrowthDb db = GrowthDb::open(file);
+    CHECK(db.schema_version() == kGrowthDbVersion);
+    db.store_scan(scan_record(1), observations(1, 1), {}, {});
+    CHECK(db.integrity() == "ok");
+    // Opening again leaves it as it is.
+    GrowthDb again = GrowthDb::open(file);
+    CHECK(again.observation_count() == 1);
+}

@@ -6,6 +6,8 @@ add_library(capwatch_app STATIC
   src/commands.cpp
   src/evaluate.cpp
   src/process_scan.cpp
+  src/growth.cpp
+  src/db_commands.cpp
   src/sim_scan.cpp
   src/stitch_check.cpp
   src/time_text.cpp

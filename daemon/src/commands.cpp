@@ -301,6 +301,17 @@ int run_eval(const Config&, const EvalOptions& opt) {
         j["height_bias_mm"] = mean_of(summary.height_error_mm);
         j["centroid_mae_mm"] = EvalSummary::mae(summary.centroid_error_mm);
         j["centroid_median_mm"] = median_abs(summary.centroid_error_mm);
+        if (summary.scans.size() > 1) {
+            const TrackingFigures t = summary.tracking();
+            j["tracking"] = {{"truth_tracks", t.truth_tracks},
+                             {"consistent_tracks", t.consistent_tracks},
+                             {"consistency", t.consistency()},
+                             {"idf1", t.idf1},
+                             {"id_switches", t.id_switches},
+                             {"harvests", t.harvests},
+                             {"harvests_detected", t.harvests_detected},
+                             {"harvest_recall", t.harvest_recall()}};
+        }
         auto& per = j["per_scan"] = nlohmann::ordered_json::array();
         for (const ScanScore& s : summary.scans)
             per.push_back({{"scan_id", s.scan_id},
@@ -333,6 +344,13 @@ int run_eval(const Config&, const EvalOptions& opt) {
                 mean_of(summary.height_error_mm));
     std::printf("  %-22s MAE %6.2f mm  (median %.2f mm)\n", "cap centre", EvalSummary::mae(summary.centroid_error_mm),
                 median_abs(summary.centroid_error_mm));
+    if (summary.scans.size() > 1) {
+        const TrackingFigures t = summary.tracking();
+        std::printf("\n  tracking over %zu scans: %ld mushrooms, consistency %.4f (%ld), IDF1 %.4f, %ld id switches\n",
+                    summary.scans.size(), t.truth_tracks, t.consistency(), t.consistent_tracks, t.idf1, t.id_switches);
+        std::printf("  harvests: %ld of %ld picked caps reported harvested in the scan they went (%.4f)\n",
+                    t.harvests_detected, t.harvests, t.harvest_recall());
+    }
     std::printf("\n  %-8s %6s %6s %8s %8s %8s\n", "scan", "truth", "found", "F1@0.5", "F1@0.7", "pixel F1");
     for (const ScanScore& s : summary.scans)
         std::printf("  %-8s %6ld %6ld %8.4f %8.4f %8.4f\n", s.scan_id.c_str(), s.gt_caps - s.ignored_caps, s.predicted,

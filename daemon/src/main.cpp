@@ -70,7 +70,37 @@ int main(int argc, char** argv) {
     eval->add_option("--ignore-area-mm2", ev.ignore_area_mm2, "caps with less visible area are not counted")
         ->check(CLI::Range(0.0, 1e6));
 
+    app::ReplayOptions rp;
+    auto* replay = cli.add_subcommand("replay", "stitch, segment, track and store every scan of a capture set");
+    replay->add_option("CAPTURE_SET", rp.capture_set, "capture set folder")->required();
+    replay->add_option("--db", rp.db, "growth database (default: <storage.state_dir>/growth.db)");
+    replay->add_option("--export", rp.exports, "scan export folder (default: <storage.state_dir>/exports)");
+    replay->add_option("--track-method", rp.track_method, "bed (default) or iou (the paper's)")
+        ->check(CLI::IsMember({"bed", "iou"}));
+    replay->add_option("--threads", rp.threads, "frame decoding threads (0: all cores)")->check(CLI::Range(0, 256));
+
+    app::QueryOptions q;
+    std::string format = "table";
+    auto add_query = [&](CLI::App* sub) {
+        sub->add_option("--db", q.db, "growth database (default: <storage.state_dir>/growth.db)");
+        sub->add_flag_callback("--json", [&] { format = "json"; }, "JSON for scripts");
+        sub->add_flag_callback("--csv", [&] { format = "csv"; }, "CSV for spreadsheets");
+    };
+    auto* mushrooms = cli.add_subcommand("mushrooms", "one line per mushroom: state, size, growth, readiness");
+    add_query(mushrooms);
+    mushrooms->add_option("--state", q.state, "only this state")
+        ->check(CLI::IsMember({"growing", "ready", "harvested", "lost"}));
+    auto* history = cli.add_subcommand("history", "every observation of one mushroom");
+    add_query(history);
+    history->add_option("ID", q.id, "mushroom id")->required()->check(CLI::Range(1, 1 << 30));
+    auto* scans = cli.add_subcommand("scans", "the stored scans");
+    add_query(scans);
+    scans->add_option("--last", q.last, "only the last N")->check(CLI::Range(1, 1 << 30));
+
     CLI11_PARSE(cli, argc, argv);
+    q.format = format == "json" ? app::OutputFormat::Json
+               : format == "csv" ? app::OutputFormat::Csv
+                                 : app::OutputFormat::Table;
 
     auto logger = spdlog::stderr_color_mt("capwatch");
     logger->set_pattern("%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
@@ -87,6 +117,14 @@ int main(int argc, char** argv) {
             return app::run_segment(config, sg);
         if (*eval)
             return app::run_eval(config, ev);
+        if (*replay)
+            return app::run_replay(config, rp);
+        if (*mushrooms)
+            return app::run_mushrooms(config, q);
+        if (*history)
+            return app::run_history(config, q);
+        if (*scans)
+            return app::run_scans(config, q);
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

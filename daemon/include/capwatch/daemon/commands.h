@@ -57,4 +57,28 @@ struct EvalOptions {
 
 int run_eval(const Config& config, const EvalOptions& options);
 
+struct ReplayOptions {
+    std::filesystem::path capture_set;
+    std::optional<std::filesystem::path> db;       // default: <state_dir>/growth.db
+    std::optional<std::filesystem::path> exports;  // default: <state_dir>/exports
+    std::optional<std::string> track_method;       // bed | iou (the paper's)
+    int threads = 0;
+};
+
+int run_replay(const Config& config, const ReplayOptions& options);
+
+enum class OutputFormat { Table, Json, Csv };
+
+struct QueryOptions {
+    std::optional<std::filesystem::path> db;
+    OutputFormat format = OutputFormat::Table;
+    std::optional<std::string> state;  // mushrooms: growing | ready | harvested | lost
+    int id = 0;                        // history
+    int last = 0;                      // scans: 0 = all
+};
+
+int run_mushrooms(const Config& config, const QueryOptions& options);
+int run_history(const Config& config, const QueryOptions& options);
+int run_scans(const Config& config, const QueryOptions& options);
+
 } // namespace capwatch::app

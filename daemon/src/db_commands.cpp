@@ -1,0 +1,315 @@
+// capwatch replay, mushrooms, history, scans: the growth database from the
+// command line.
+#include "capwatch/daemon/commands.h"
+
+#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/time_text.h"
+#include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/growth_db.h"
+#include "capwatch/storage/scan_export.h"
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <future>
+
+#include <unistd.h>
+
+namespace capwatch::app {
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+fs::path db_path(const Config& config, const std::optional<fs::path>& option) {
+    return option ? *option : config.storage.state_dir / "growth.db";
+}
+
+// FNV-1a of the settings that change what the pipeline finds.
+std::string config_hash(const Config& c) {
+    const std::string text = c.stitch.method + "|" + std::to_string(c.stitch.mm_per_px) + "|" + c.segment.method +
+                             "|" + std::to_string(c.segment.min_dynamic_mm) + "|" +
+                             std::to_string(c.segment.min_cap_edge_mm) + "|" + std::to_string(c.segment.cap_colour_share);
+    uint64_t h = 1469598103934665603ull;
+    for (const unsigned char ch : text)
+        h = (h ^ ch) * 1099511628211ull;
+    char buf[20];
+    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+    return buf;
+}
+
+std::string csv_field(const std::string& s) {
+    if (s.find_first_of(",\"\n") == std::string::npos)
+        return s;
+    std::string out = "\"";
+    for (const char c : s)
+        out += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return out + "\"";
+}
+
+void progress(bool terminal, size_t done, size_t total, const std::string& line) {
+    if (terminal) {
+        const int width = 30;
+        const int filled = static_cast<int>(width * done / std::max<size_t>(1, total));
+        std::printf("\r[%s%s] %zu/%zu %s", std::string(static_cast<size_t>(filled), '#').c_str(),
+                    std::string(static_cast<size_t>(width - filled), ' ').c_str(), done, total, line.c_str());
+        if (done == total)
+            std::printf("\n");
+    } else {
+        std::printf("%s\n", line.c_str());
+    }
+    std::fflush(stdout);
+}
+
+} // namespace
+
+int run_replay(const Config& base, const ReplayOptions& opt) {
+    Config config = base;
+    const storage::CaptureSet set = storage::CaptureSet::open(opt.capture_set);
+    const std::vector<std::string> ids = set.scan_ids();
+    if (ids.empty())
+        throw storage::FormatError((opt.capture_set / "scans").string() + ": the capture set holds no scans");
+    // Scans are processed in scan_id order; their times must agree.
+    std::vector<storage::ScanInfo> infos;
+    for (const std::string& id : ids) {
+        infos.push_back(set.read_scan(id));
+        if (infos.size() > 1) {
+            const auto prev = parse_utc(infos[infos.size() - 2].started_at), cur = parse_utc(infos.back().started_at);
+            if (prev && cur && *cur <= *prev)
+                throw storage::FormatError((set.scan_dir(id) / "scan.yaml").string() + ": started_at " +
+                                           infos.back().started_at + " is not after scan " +
+                                           infos[infos.size() - 2].scan_id + "'s " +
+                                           infos[infos.size() - 2].started_at + ": the scans are out of order");
+        }
+    }
+    const fs::path db_file = db_path(config, opt.db);
+    const fs::path export_root = opt.exports ? *opt.exports : config.storage.state_dir / "exports";
+    std::error_code ec;
+    if (db_file.has_parent_path())
+        fs::create_directories(db_file.parent_path(), ec);
+    storage::GrowthDb db = storage::GrowthDb::open(db_file);
+
+    pipeline::TrackConfig track_config;
+    if (opt.track_method && *opt.track_method == "iou")
+        track_config.method = pipeline::TrackMethod::IouHungarian;
+    pipeline::Tracker tracker(track_config, db.max_mushroom_id() + 1);
+    for (const auto& m : db.open_mushrooms()) {
+        pipeline::Track t;
+        t.id = m.id;
+        t.centre_mm = {m.x_mm, m.y_mm};
+        t.diameter_mm = m.diameter_mm;
+        tracker.restore(t);
+    }
+
+    const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);
+    const pipeline::BedRegion region = to_pipeline(set.info().bed);
+    const ReadinessRule rule;
+    const bool terminal = ::isatty(STDOUT_FILENO) == 1;
+    auto load = [&](size_t k) {
+        const auto t0 = Clock::now();
+        std::vector<storage::FrameImages> images(infos[k].frames.size());
+        parallel_for(static_cast<int>(images.size()), opt.threads,
+                     [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(infos[k], static_cast<size_t>(i)); });
+        return std::make_pair(std::move(images), std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
+    };
+    size_t stored = 0, skipped = 0;
+    std::future<std::pair<std::vector<storage::FrameImages>, double>> next;
+    auto first_todo = [&](size_t from) {
+        while (from < infos.size() && db.has_scan(infos[from].scan_id))
+            ++from;
+        return from;
+    };
+    size_t k = first_todo(0);
+    skipped = k;
+    if (k < infos.size())
+        next = std::async(std::launch::async, load, k);
+    const auto t_all = Clock::now();
+    while (k < infos.size()) {
+        auto [images, load_ms] = next.get();
+        const size_t after = first_todo(k + 1);
+        skipped += after - (k + 1);
+        if (after < infos.size()) // decode the next scan while this one is processed
+            next = std::async(std::launch::async, load, after);
+        const storage::ScanInfo& info = infos[k];
+        const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
+        ProcessedScan p = process_scan(info, frames, camera, region, config, load_ms, &tracker);
+        storage::write_scan_export(export_root, p.exported);
+
+        storage::ScanRecord rec;
+        rec.scan_id = info.scan_id;
+        rec.started_at = info.started_at;
+        rec.finished_at = info.frames.empty() ? info.started_at : info.frames.back().captured_at;
+        rec.started_s = parse_utc(info.started_at).value_or(0.0);
+        rec.status = p.exported.warnings.empty() ? "ok" : "partial";
+        for (const auto& w : p.exported.warnings)
+            rec.reason += (rec.reason.empty() ? "" : "; ") + w;
+        rec.frames = static_cast<int>(info.frames.size());
+        nlohmann::ordered_json timing;
+        for (const auto& [name, ms] : p.exported.timing_ms)
+            timing[name] = ms;
+        rec.timing_json = timing.dump();
+        rec.pipeline_version = CAPWATCH_VERSION;
+        rec.config_hash = config_hash(config);
+        rec.export_dir = (export_root / info.scan_id).string();
+        std::vector<storage::ObservationRecord> obs;
+        std::vector<storage::MushroomState> states;
+        for (const auto& m : p.exported.mushrooms) {
+            storage::ObservationRecord o;
+            o.mushroom_id = m.id;
+            o.x_mm = m.x_mm;
+            o.y_mm = m.y_mm;
+            o.diameter_mm = m.cap_diameter_mm;
+            o.feret_mm = m.feret_mm;
+            o.height_mm = m.cap_height_mm;
+            o.area_mm2 = m.area_mm2;
+            o.flatness = m.flatness;
+            obs.push_back(o);
+            states.push_back({m.id, m.cap_diameter_mm >= rule.target_diameter_mm ? "ready" : "growing"});
+        }
+        std::vector<storage::EventRecord> events;
+        for (const auto& e : p.track.events) {
+            events.push_back({e.id, pipeline::to_string(e.kind)});
+            if (e.kind == pipeline::TrackEventKind::Harvested)
+                states.push_back({e.id, "harvested"});
+            else if (e.kind == pipeline::TrackEventKind::Lost)
+                states.push_back({e.id, "lost"});
+        }
+        db.store_scan(rec, obs, events, states);
+        ++stored;
+        char line[200];
+        std::snprintf(line, sizeof line, "scan %s  %3zu caps  %zu events  total %.0f ms (load %.0f ms)",
+                      info.scan_id.c_str(), obs.size(), events.size(),
+                      p.exported.timing_ms.size() > 3 ? p.exported.timing_ms[1].second + p.exported.timing_ms[2].second +
+                                                            p.exported.timing_ms[3].second
+                                                      : 0.0,
+                      load_ms);
+        progress(terminal, k + 1, infos.size(), line);
+        k = after;
+    }
+    std::printf("replayed %zu scan(s) into %s (%zu already stored); exports in %s; %.1f s\n", stored,
+                db_file.string().c_str(), skipped, export_root.string().c_str(),
+                std::chrono::duration<double>(Clock::now() - t_all).count());
+    return 0;
+}
+
+int run_mushrooms(const Config& config, const QueryOptions& opt) {
+    const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
+    const auto rows = db.mushrooms(opt.state);
+    nlohmann::ordered_json list = nlohmann::ordered_json::array();
+    if (opt.format == OutputFormat::Csv)
+        std::printf("id,state,first_seen,last_seen,diameter_mm,height_mm,x_mm,y_mm,growth_mm_per_h,ready,reason\n");
+    else if (opt.format == OutputFormat::Table)
+        std::printf("%6s  %-9s  %-20s  %-20s  %8s  %7s  %8s  %s\n", "id", "state", "first seen", "last seen",
+                    "diam mm", "ht mm", "mm/h", "readiness");
+    for (const auto& m : rows) {
+        const GrowthFigures g = growth_of(db.history(m.id));
+        if (opt.format == OutputFormat::Json) {
+            list.push_back({{"id", m.id},
+                            {"state", m.state},
+                            {"first_seen", m.first_seen},
+                            {"last_seen", m.last_seen},
+                            {"diameter_mm", m.diameter_mm},
+                            {"height_mm", m.height_mm},
+                            {"x_mm", m.x_mm},
+                            {"y_mm", m.y_mm},
+                            {"growth_mm_per_h", g.rate_mm_per_h},
+                            {"ready", g.ready},
+                            {"reason", g.reason}});
+        } else if (opt.format == OutputFormat::Csv) {
+            std::printf("%d,%s,%s,%s,%.1f,%.1f,%.1f,%.1f,%.3f,%d,%s\n", m.id, m.state.c_str(), m.first_seen.c_str(),
+                        m.last_seen.c_str(), m.diameter_mm, m.height_mm, m.x_mm, m.y_mm, g.rate_mm_per_h, g.ready ? 1 : 0,
+                        csv_field(g.reason).c_str());
+        } else {
+            std::printf("%6d  %-9s  %-20s  %-20s  %8.1f  %7.1f  %8.2f  %s\n", m.id, m.state.c_str(),
+                        m.first_seen.c_str(), m.last_seen.c_str(), m.diameter_mm, m.height_mm, g.rate_mm_per_h,
+                        g.reason.c_str());
+        }
+    }
+    if (opt.format == OutputFormat::Json)
+        std::printf("%s\n", list.dump(2).c_str());
+    return 0;
+}
+
+int run_history(const Config& config, const QueryOptions& opt) {
+    const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
+    const auto rows = db.history(opt.id);
+    if (opt.format == OutputFormat::Json) {
+        nlohmann::ordered_json list = nlohmann::ordered_json::array();
+        for (const auto& o : rows)
+            list.push_back({{"scan_id", o.scan_id},
+                            {"started_at", o.started_at},
+                            {"x_mm", o.x_mm},
+                            {"y_mm", o.y_mm},
+                            {"diameter_mm", o.diameter_mm},
+                            {"feret_mm", o.feret_mm},
+                            {"height_mm", o.height_mm},
+                            {"area_mm2", o.area_mm2},
+                            {"flatness", o.flatness}});
+        const GrowthFigures g = growth_of(rows);
+        nlohmann::ordered_json j = {{"id", opt.id},
+                                    {"growth_mm_per_h", g.rate_mm_per_h},
+                                    {"ready", g.ready},
+                                    {"reason", g.reason},
+                                    {"observations", list}};
+        std::printf("%s\n", j.dump(2).c_str());
+        return 0;
+    }
+    if (opt.format == OutputFormat::Csv)
+        std::printf("scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness\n");
+    else
+        std::printf("%-8s  %-20s  %8s  %8s  %8s  %7s  %7s  %8s\n", "scan", "started", "x mm", "y mm", "diam mm",
+                    "ht mm", "area", "flatness");
+    for (const auto& o : rows) {
+        if (opt.format == OutputFormat::Csv)
+            std::printf("%s,%s,%.1f,%.1f,%.1f,%.1f,%.1f,%.0f,%.3f\n", o.scan_id.c_str(), o.started_at.c_str(), o.x_mm,
+                        o.y_mm, o.diameter_mm, o.feret_mm, o.height_mm, o.area_mm2, o.flatness);
+        else
+            std::printf("%-8s  %-20s  %8.1f  %8.1f  %8.1f  %7.1f  %7.0f  %8.3f\n", o.scan_id.c_str(),
+                        o.started_at.c_str(), o.x_mm, o.y_mm, o.diameter_mm, o.height_mm, o.area_mm2, o.flatness);
+    }
+    if (opt.format == OutputFormat::Table) {
+        const GrowthFigures g = growth_of(rows);
+        std::printf("growth %.2f mm/h; %s\n", g.rate_mm_per_h, g.reason.c_str());
+    }
+    return 0;
+}
+
+int run_scans(const Config& config, const QueryOptions& opt) {
+    const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
+    const auto rows = db.scans(opt.last);
+    if (opt.format == OutputFormat::Json) {
+        nlohmann::ordered_json list = nlohmann::ordered_json::array();
+        for (const auto& s : rows)
+            list.push_back({{"scan_id", s.scan_id},
+                            {"started_at", s.started_at},
+                            {"finished_at", s.finished_at},
+                            {"status", s.status},
+                            {"reason", s.reason},
+                            {"frames", s.frames},
+                            {"mushrooms", s.mushrooms},
+                            {"timing_ms", nlohmann::json::parse(s.timing_json, nullptr, false)}});
+        std::printf("%s\n", list.dump(2).c_str());
+        return 0;
+    }
+    if (opt.format == OutputFormat::Csv)
+        std::printf("scan_id,started_at,finished_at,status,frames,mushrooms,reason\n");
+    else
+        std::printf("%-8s  %-20s  %-8s  %6s  %9s  %s\n", "scan", "started", "status", "frames", "mushrooms", "reason");
+    for (const auto& s : rows) {
+        if (opt.format == OutputFormat::Csv)
+            std::printf("%s,%s,%s,%s,%d,%d,%s\n", s.scan_id.c_str(), s.started_at.c_str(), s.finished_at.c_str(),
+                        s.status.c_str(), s.frames, s.mushrooms, csv_field(s.reason).c_str());
+        else
+            std::printf("%-8s  %-20s  %-8s  %6d  %9d  %s\n", s.scan_id.c_str(), s.started_at.c_str(), s.status.c_str(),
+                        s.frames, s.mushrooms, s.reason.c_str());
+    }
+    return 0;
+}
+
+} // namespace capwatch::app

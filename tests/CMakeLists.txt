@@ -40,9 +40,10 @@ capwatch_add_test(test_drivers
   SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp
   LIBS capwatch::drivers)
 capwatch_add_test(test_daemon
-  SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp
+  SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp daemon/test_growth.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
-  SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp integration/test_cli.cpp
+  SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
+          integration/test_tracking_accuracy.cpp integration/test_cli.cpp
   LIBS capwatch_app)
 add_dependencies(test_integration capwatch)

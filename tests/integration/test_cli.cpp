@@ -267,3 +267,73 @@ TEST_CASE("capwatch eval refuses exports it cannot score, naming the file", "[cl
     CHECK(bad.exit_code == 1);
     CHECK_THAT(bad.output, Contains("000001/scan.json") && Contains("scan_id: expected a string"));
 }
+
+TEST_CASE("capwatch replay fills the growth database once; mushrooms, history and scans read it", "[cli]") {
+    SimulatedSet s;
+    const std::string cfg = "--config '" + s.config.string() + "' ";
+    const fs::path db = s.dir / "growth.db";
+    const std::string where = " --db '" + db.string() + "'";
+    const Result r = run_cli(cfg + "replay '" + s.set.string() + "'" + where + " --export '" + s.out.string() + "'",
+                             s.log);
+    INFO(r.output);
+    REQUIRE(r.exit_code == 0);
+    CHECK_THAT(r.output, Contains("replayed 2 scan(s)"));
+    CHECK(fs::is_regular_file(s.out / "000002" / "scan.json"));
+    // Again: nothing is stored twice.
+    const Result again = run_cli(cfg + "replay '" + s.set.string() + "'" + where + " --export '" + s.out.string() + "'",
+                                 s.log);
+    CHECK(again.exit_code == 0);
+    CHECK_THAT(again.output, Contains("replayed 0 scan(s)") && Contains("2 already stored"));
+
+    const Result scans = run_cli("scans --json" + where, s.log);
+    REQUIRE(scans.exit_code == 0);
+    const auto sj = nlohmann::json::parse(scans.output);
+    REQUIRE(sj.size() == 2);
+    CHECK(sj[1]["scan_id"] == "000002");
+    CHECK(sj[1]["timing_ms"]["segment"].get<double>() > 0);
+
+    const Result list = run_cli("mushrooms --json" + where, s.log);
+    REQUIRE(list.exit_code == 0);
+    const auto mj = nlohmann::json::parse(list.output);
+    REQUIRE(mj.size() > 10);
+    const int id = mj[0]["id"];
+    // The export's labels hold the database's ids.
+    const cv::Mat labels = cv::imread((s.out / "000001" / "labels.png").string(), cv::IMREAD_UNCHANGED);
+    CHECK(cv::countNonZero(labels == id) > 0);
+
+    const Result csv = run_cli("history " + std::to_string(id) + " --csv" + where, s.log);
+    REQUIRE(csv.exit_code == 0);
+    CHECK(csv.output.rfind("scan_id,started_at,x_mm,y_mm,diameter_mm", 0) == 0);
+    const Result table = run_cli("mushrooms" + where, s.log);
+    CHECK_THAT(table.output, Contains("readiness"));
+
+    const Result unknown = run_cli("history 60000" + where, s.log);
+    CHECK(unknown.exit_code == 1);
+    CHECK_THAT(unknown.output, Contains("no mushroom 60000"));
+}
+
+TEST_CASE("capwatch refuses a database that is not one and scans that run backwards", "[cli][bad-input]") {
+    SimulatedSet s;
+    const fs::path notes = s.dir / "notes.db";
+    std::ofstream(notes) << "not sqlite\n";
+    const Result bad = run_cli("mushrooms --db '" + notes.string() + "'", s.log);
+    CHECK(bad.exit_code == 1);
+    CHECK_THAT(bad.output, Contains("notes.db") && Contains("not a capwatch growth database"));
+    CHECK(fs::file_size(notes) == 11); // untouched
+
+    // Scan 2 claims to have started before scan 1.
+    const fs::path yaml = s.set / "scans" / "000002" / "scan.yaml";
+    std::ifstream in(yaml);
+    std::stringstream text;
+    text << in.rdbuf();
+    std::string t = text.str();
+    t.replace(t.find("started_at: \"2025-03-18T08:10:00Z\""), 34, "started_at: \"2025-03-18T07:00:00Z\"");
+    std::ofstream(yaml) << t;
+    const fs::path db = s.dir / "growth.db";
+    const Result back = run_cli("--config '" + s.config.string() + "' replay '" + s.set.string() + "' --db '" +
+                                    db.string() + "' --export '" + s.out.string() + "'",
+                                s.log);
+    CHECK(back.exit_code == 1);
+    CHECK_THAT(back.output, Contains("000002/scan.yaml") && Contains("out of order"));
+    CHECK_FALSE(fs::exists(db)); // refused before anything was written
+}

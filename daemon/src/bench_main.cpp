@@ -5,6 +5,8 @@
 #include "capwatch/daemon/config.h"
 #include "capwatch/daemon/convert.h"
 #include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/growth.h"
+#include "capwatch/storage/growth_db.h"
 #include "capwatch/daemon/process_scan.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/stitch_check.h"
@@ -145,6 +147,76 @@ void report_segmentation(const char* name, const SegmentFigures& f) {
                 "", ms, stages.c_str(), kPaperPythonMs / ms, kYoloByteTrackMs / ms);
 }
 
+// The growth database at growing sizes: a bed of 300 caps scanned every
+// 10 minutes, each mushroom living two days (288 scans).
+void bench_database(int max_scans) {
+    namespace fs = std::filesystem;
+    const fs::path file = fs::temp_directory_path() / ("capwatch-bench-db-" + std::to_string(::getpid()) + ".db");
+    for (const char* suffix : {"", "-wal", "-shm"})
+        fs::remove(file.string() + suffix);
+    storage::GrowthDb db = storage::GrowthDb::open(file);
+    constexpr int kCaps = 300, kLife = 288;
+    std::printf("growth database (300 caps a scan, 10 min apart, 2-day lives; medians of 20):\n");
+    std::printf("  %10s %12s %10s %12s %12s %12s\n", "scans", "observations", "file MB", "insert ms", "history ms",
+                "ready ms");
+    int stored = 0;
+    auto store = [&](int k) {
+        storage::ScanRecord rec;
+        rec.scan_id = storage::scan_id_of(k);
+        rec.started_at = "2025-03-18T08:00:00Z";
+        rec.finished_at = rec.started_at;
+        rec.started_s = 1742284800.0 + 600.0 * k;
+        rec.frames = 17;
+        rec.timing_json = "{}";
+        std::vector<storage::ObservationRecord> obs(kCaps);
+        std::vector<storage::MushroomState> states;
+        for (int i = 0; i < kCaps; ++i) {
+            const int generation = (k + i * kLife / kCaps) / kLife; // staggered lives
+            auto& o = obs[static_cast<size_t>(i)];
+            o.mushroom_id = 1 + generation * kCaps + i;
+            o.x_mm = i % 20 * 25.0;
+            o.y_mm = i / 20 * 60.0;
+            o.diameter_mm = 10.0 + 0.12 * ((k + i * kLife / kCaps) % kLife);
+            o.feret_mm = o.diameter_mm + 1.0;
+            o.height_mm = o.diameter_mm * 0.7;
+            o.area_mm2 = 0.785 * o.diameter_mm * o.diameter_mm;
+            o.flatness = 0.7;
+            o.outline.assign(16, static_cast<uint8_t>(o.diameter_mm));
+            states.push_back({o.mushroom_id, o.diameter_mm >= 40.0 ? "ready" : "growing"});
+            // A new life in this slot: the last one was picked.
+            if ((k + i * kLife / kCaps) % kLife == 0 && generation > 0)
+                states.push_back({o.mushroom_id - kCaps, "harvested"});
+        }
+        db.store_scan(rec, obs, {}, states);
+    };
+    for (const int target : {1000, 3000, 10000, 30000}) {
+        if (target > max_scans)
+            break;
+        while (stored < target - 20)
+            store(++stored);
+        std::vector<double> insert_ms, history_ms, ready_ms;
+        while (stored < target)
+            insert_ms.push_back(time_ms([&] { store(++stored); }));
+        for (int r = 0; r < 20; ++r) {
+            const int i = (r * 37) % kCaps; // a mushroom alive now, with a history of up to 2 days
+            const int id = 1 + ((stored + i * kLife / kCaps) / kLife) * kCaps + i;
+            history_ms.push_back(time_ms([&] { (void)app::growth_of(db.history(id)); }));
+            ready_ms.push_back(time_ms([&] { (void)db.mushrooms(std::string("ready")); }));
+        }
+        const double mb = static_cast<double>(fs::file_size(file) + (fs::exists(file.string() + "-wal")
+                                                                          ? fs::file_size(file.string() + "-wal")
+                                                                          : 0)) / 1e6;
+        std::printf("  %10d %12ld %10.1f %12.2f %12.3f %12.2f\n", stored, db.observation_count(), mb,
+                    median(insert_ms), median(history_ms), median(ready_ms));
+        std::fflush(stdout);
+    }
+    const double per_obs = static_cast<double>(fs::file_size(file)) / static_cast<double>(db.observation_count());
+    std::printf("  %.0f bytes per observation: a year (52,560 scans, 15.8 M observations) ~ %.2f GB\n", per_obs,
+                per_obs * 52560.0 * kCaps / 1e9);
+    for (const char* suffix : {"", "-wal", "-shm"})
+        fs::remove(file.string() + suffix);
+}
+
 } // namespace
 
 int main(int argc, char** argv) {
@@ -157,6 +229,9 @@ int main(int argc, char** argv) {
     cli.add_option("--scans", scans, "simulated scans per scenario for the accuracy figures")->check(CLI::Range(1, 100));
     cli.add_option("--scenario", scenarios, "scenarios to measure");
     cli.add_flag("--simulate-128", full_simulation, "also time `capwatch simulate --scans 128` (minutes)");
+    int db_scans = 0;
+    cli.add_option("--db-scans", db_scans, "also fill a growth database to this many scans (10000: ~1 min)")
+        ->check(CLI::Range(0, 1000000));
     CLI11_PARSE(cli, argc, argv);
     spdlog::set_level(spdlog::level::warn);
 
@@ -224,6 +299,9 @@ int main(int argc, char** argv) {
         report_segmentation("rd-guidenet", paper_segment);
         std::printf("\n");
     }
+
+    if (db_scans > 0)
+        bench_database(db_scans);
 
     if (full_simulation) {
         const auto dir = std::filesystem::temp_directory_path() / ("capwatch-bench-sim-" + std::to_string(::getpid()));

@@ -3,6 +3,7 @@
 #include "capwatch/pipeline/assignment.h"
 
 #include <algorithm>
+#include <map>
 #include <cmath>
 #include <unordered_map>
 
@@ -29,6 +30,44 @@ const char* to_string(TrackEventKind kind) {
     return "?";
 }
 
+// Mask IoU of the previous scan's instances with this scan's, as edges
+// (track index, cap index, IoU) at IoU >= min_iou.
+std::vector<WeightedEdge> Tracker::iou_edges(const cv::Mat& labels_in, size_t cap_count) const {
+    std::vector<WeightedEdge> edges;
+    const cv::Mat1i labels = labels_in;
+    if (m_previous_labels.empty() || m_previous_labels.size() != labels.size())
+        return edges;
+    std::unordered_map<int, int> track_index;
+    for (size_t i = 0; i < m_tracks.size(); ++i)
+        track_index[m_tracks[i].id] = static_cast<int>(i);
+    const cv::Mat1i prev = m_previous_labels;
+    std::unordered_map<uint64_t, int> inter;
+    std::vector<int> prev_area(m_previous_ids.size(), 0), cur_area(cap_count + 1, 0);
+    for (int y = 0; y < labels.rows; ++y) {
+        const int* pr = prev.ptr<int>(y);
+        const int* cr = labels.ptr<int>(y);
+        for (int x = 0; x < labels.cols; ++x) {
+            const int a = pr[x], b = cr[x];
+            if (a > 0 && static_cast<size_t>(a) < prev_area.size())
+                ++prev_area[static_cast<size_t>(a)];
+            if (b > 0 && static_cast<size_t>(b) < cur_area.size())
+                ++cur_area[static_cast<size_t>(b)];
+            if (a > 0 && b > 0)
+                ++inter[uint64_t(a) << 32 | uint32_t(b)];
+        }
+    }
+    for (const auto& [key, n] : inter) {
+        const auto a = static_cast<size_t>(key >> 32), b = static_cast<size_t>(key & 0xffffffffu);
+        if (a >= m_previous_ids.size() || b >= cur_area.size())
+            continue;
+        const double iou = double(n) / double(prev_area[a] + cur_area[b] - n);
+        const auto it = track_index.find(m_previous_ids[a]);
+        if (iou >= m_config.min_iou && it != track_index.end())
+            edges.push_back({it->second, static_cast<int>(b) - 1, iou});
+    }
+    return edges;
+}
+
 Tracker::Tracker(TrackConfig config, int next_id) : m_config(config), m_next_id(std::max(1, next_id)) {}
 
 void Tracker::restore(const Track& track) {
@@ -38,7 +77,8 @@ void Tracker::restore(const Track& track) {
 
 TrackUpdate Tracker::update(const cv::Mat& labels, const std::vector<CapMeasurement>& caps) {
     ++m_scan;
-    TrackUpdate out = m_config.method == TrackMethod::IouHungarian ? update_iou(labels, caps) : update_bed(caps);
+    TrackUpdate out =
+        m_config.method == TrackMethod::IouHungarian ? update_iou(labels, caps) : update_bed(labels, caps);
     // Tracks that ended leave the open set.
     m_tracks.erase(std::remove_if(m_tracks.begin(), m_tracks.end(),
                                   [&](const Track& t) { return t.missed > m_config.max_missed_scans; }),
@@ -89,7 +129,22 @@ void Tracker::close_unmatched(const std::vector<char>& matched, TrackUpdate& out
     }
 }
 
-TrackUpdate Tracker::update_bed(const std::vector<CapMeasurement>& caps) {
+namespace {
+
+// Sums the weights of duplicate (left, right) edges.
+std::vector<WeightedEdge> merged_edges(const std::vector<WeightedEdge>& edges) {
+    std::map<std::pair<int, int>, double> sum;
+    for (const auto& e : edges)
+        sum[{e.left, e.right}] += e.weight;
+    std::vector<WeightedEdge> out;
+    for (const auto& [key, w] : sum)
+        out.push_back({key.first, key.second, w});
+    return out;
+}
+
+} // namespace
+
+TrackUpdate Tracker::update_bed(const cv::Mat& labels, const std::vector<CapMeasurement>& caps) {
     TrackUpdate out;
     out.id_of_label.assign(caps.size() + 1, 0);
     std::vector<WeightedEdge> edges;
@@ -98,18 +153,30 @@ TrackUpdate Tracker::update_bed(const std::vector<CapMeasurement>& caps) {
         const double gate = m_config.gate_mm + m_config.gate_share * tr.diameter_mm;
         for (size_t c = 0; c < caps.size(); ++c) {
             const CapMeasurement& cap = caps[c];
-            if (cap.area_px <= 0 || cap.diameter_mm < tr.diameter_mm - m_config.max_shrink_mm)
+            if (cap.area_px <= 0 || cap.diameter_mm < tr.diameter_mm - m_config.max_shrink_mm ||
+                cap.diameter_mm > tr.diameter_mm + m_config.max_growth_mm)
                 continue;
             const double d = std::hypot(cap.x_mm - tr.centre_mm.x, cap.y_mm - tr.centre_mm.y);
             if (d >= gate)
                 continue;
             // Nearer is likelier; a track seen last scan beats one missing
             // for a while at the same distance.
-            const double w = (1.0 - d / gate) * (1.0 - 0.05 * std::min(tr.missed, 10)) + 1e-6;
+            // Of two pieces of a cap split by one bad scan, the one of the
+            // cap's size keeps its id.
+            const double size_match =
+                std::clamp(1.0 - std::abs(cap.diameter_mm - tr.diameter_mm) / std::max(tr.diameter_mm, 1.0), 0.0, 1.0);
+            const double w =
+                (1.0 - d / gate) * (0.5 + 0.5 * size_match) * (1.0 - 0.05 * std::min(tr.missed, 10)) + 1e-6;
             edges.push_back({static_cast<int>(t), static_cast<int>(c), w});
         }
     }
-    const auto matches = max_weight_matching(static_cast<int>(m_tracks.size()), static_cast<int>(caps.size()), edges);
+    // Masks that overlap the last scan's are evidence too: a partly hidden
+    // cap's fitted centre and size can jump when its neighbour grows, its
+    // mask does not. Agreement of both adds up.
+    for (const WeightedEdge& e : iou_edges(labels, caps.size()))
+        edges.push_back(e);
+    const auto matches = max_weight_matching(static_cast<int>(m_tracks.size()), static_cast<int>(caps.size()),
+                                             merged_edges(edges));
     std::vector<char> track_matched(m_tracks.size(), 0), cap_matched(caps.size(), 0);
     for (const auto& [t, c] : matches) {
         Track& tr = m_tracks[static_cast<size_t>(t)];
@@ -138,6 +205,8 @@ TrackUpdate Tracker::update_bed(const std::vector<CapMeasurement>& caps) {
         out.id_of_label[static_cast<size_t>(caps[c].label)] = tr.id;
         out.events.push_back({tr.id, TrackEventKind::Appeared});
     }
+    m_previous_labels = labels.clone();
+    m_previous_ids = out.id_of_label;
     return out;
 }
 
@@ -145,35 +214,7 @@ TrackUpdate Tracker::update_iou(const cv::Mat& labels_in, const std::vector<CapM
     TrackUpdate out;
     out.id_of_label.assign(caps.size() + 1, 0);
     const cv::Mat1i labels = labels_in;
-    // Mask IoU with the previous scan's instances, from one pass.
-    std::vector<WeightedEdge> edges;
-    std::unordered_map<int, int> track_index;
-    for (size_t i = 0; i < m_tracks.size(); ++i)
-        track_index[m_tracks[i].id] = static_cast<int>(i);
-    if (!m_previous_labels.empty() && m_previous_labels.size() == labels.size()) {
-        const cv::Mat1i prev = m_previous_labels;
-        std::unordered_map<uint64_t, int> inter;
-        std::vector<int> prev_area(m_previous_ids.size(), 0), cur_area(caps.size() + 1, 0);
-        for (int y = 0; y < labels.rows; ++y)
-            for (int x = 0; x < labels.cols; ++x) {
-                const int a = prev(y, x), b = labels(y, x);
-                if (a > 0 && static_cast<size_t>(a) < prev_area.size())
-                    ++prev_area[static_cast<size_t>(a)];
-                if (b > 0 && static_cast<size_t>(b) < cur_area.size())
-                    ++cur_area[static_cast<size_t>(b)];
-                if (a > 0 && b > 0)
-                    ++inter[uint64_t(a) << 32 | uint32_t(b)];
-            }
-        for (const auto& [key, n] : inter) {
-            const auto a = static_cast<size_t>(key >> 32), b = static_cast<size_t>(key & 0xffffffffu);
-            if (a >= m_previous_ids.size() || b >= cur_area.size())
-                continue;
-            const double iou = double(n) / double(prev_area[a] + cur_area[b] - n);
-            const auto it = track_index.find(m_previous_ids[a]);
-            if (iou >= m_config.min_iou && it != track_index.end())
-                edges.push_back({it->second, static_cast<int>(b) - 1, iou});
-        }
-    }
+    const std::vector<WeightedEdge> edges = iou_edges(labels, caps.size());
     const auto matches = max_weight_matching(static_cast<int>(m_tracks.size()), static_cast<int>(caps.size()), edges);
     std::vector<char> track_matched(m_tracks.size(), 0), cap_matched(caps.size(), 0);
     for (const auto& [t, c] : matches) {

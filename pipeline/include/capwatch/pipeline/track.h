@@ -11,7 +11,7 @@
 //  * Bed (default): mushrooms do not move. Caps are associated in bed
 //    coordinates with every track seen in the last max_missed_scans scans,
 //    by centre distance within a gate that grows with the cap, and by size
-//    (a cap does not shrink). So a cap one scan misses is re-claimed when
+//    (a cap does not shrink), and with last scan's tracks also by mask IoU. So a cap one scan misses is re-claimed when
 //    it shows again. A track that vanishes at picking size while most of
 //    its neighbours stay is called harvested at once; one that vanishes
 //    with its neighbours (a dark frame, a stitch gap) is only missing.
@@ -19,6 +19,7 @@
 // Pure: no clock, no files. The daemon keeps the Tracker across scans and
 // stores what update() reports.
 
+#include "capwatch/pipeline/assignment.h"
 #include "capwatch/pipeline/segment.h"
 
 #include <opencv2/core.hpp>
@@ -34,7 +35,8 @@ struct TrackConfig {
     double min_iou = 0.1;            // the paper's tau
     double gate_mm = 6.0;            // bed: centres this close (plus gate_share of the diameter) ...
     double gate_share = 0.25;        //   ... may be one mushroom
-    double max_shrink_mm = 6.0;      // bed: a cap's diameter does not fall by more than this
+    double max_shrink_mm = 6.0;      // bed: a cap's diameter does not fall by more than this ...
+    double max_growth_mm = 8.0;      //   ... nor rise by more than this since it was last seen
     int max_missed_scans = 6;        // a track unseen this many scans ends (lost or harvested)
     double pick_diameter_mm = 35.0;  // a cap this big that vanishes was picked ...
     double neighbour_radius_mm = 80.0; //   ... unless most tracks within this vanished with it
@@ -78,7 +80,8 @@ public:
     void restore(const Track& track);
 
 private:
-    TrackUpdate update_bed(const std::vector<CapMeasurement>& caps);
+    TrackUpdate update_bed(const cv::Mat& labels, const std::vector<CapMeasurement>& caps);
+    std::vector<WeightedEdge> iou_edges(const cv::Mat& labels, size_t cap_count) const;
     TrackUpdate update_iou(const cv::Mat& labels, const std::vector<CapMeasurement>& caps);
     void close_unmatched(const std::vector<char>& matched, TrackUpdate& out);
 

@@ -48,7 +48,7 @@ test: build
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure
 
 bench: build
-	@$(BUILD)/capwatch-bench --simulate-128
+	@$(BUILD)/capwatch-bench --simulate-128 --db-scans 10000
 
 cross-deps:
 	@.ci/install-deps host lib cross

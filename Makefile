@@ -1,6 +1,6 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
-#   make demo    simulate a few scans, stitch and segment them, score the result
+#   make demo    simulate a few scans, stitch, segment, score and track them
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -38,11 +38,16 @@ demo: build
 	@$(BUILD)/capwatch eval $(DEMO)/capture $(DEMO)/exports
 	@$(BUILD)/capwatch stitch $(DEMO)/capture/scans/000001 --out $(DEMO)/mosaic/000001 > /dev/null
 	@echo
+	@echo "== replaying the scans through tracking into the growth database"
+	@$(BUILD)/capwatch replay $(DEMO)/capture --db $(DEMO)/growth.db --export $(DEMO)/tracked
+	@$(BUILD)/capwatch mushrooms --db $(DEMO)/growth.db --state ready | head -6
+	@echo
 	@echo "== done. Look at:"
 	@echo "   $(DEMO)/capture/scans/000001/08.rgb.png   a camera frame (and 08.depth.png, 0.1 mm units)"
 	@echo "   $(DEMO)/exports/000001/overlay.jpg        every cap found, outlined, with its id"
 	@echo "   $(DEMO)/exports/000001/scan.json          each cap's position, size, height, flatness"
 	@echo "   $(DEMO)/mosaic/000001/mosaic.depth.png    the bed's heights seen straight from above"
+	@echo "   build/capwatch history ID --db $(DEMO)/growth.db   one mushroom's growth, scan by scan"
 
 test: build
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure

@@ -183,30 +183,12 @@ TrackUpdate Tracker::update_bed(const cv::Mat& labels, const std::vector<CapMeas
         const CapMeasurement& cap = caps[static_cast<size_t>(c)];
         if (tr.missed > 0)
             out.events.push_back({tr.id, TrackEventKind::Refound});
-        tr.centre_mm = {cap.x_mm, cap.y_mm};
-        tr.diameter_mm = cap.diameter_mm;
-        tr.last_seen_scan = m_scan;
-        tr.missed = 0;
-        tr.state = TrackState::Growing;
+        claim(tr, cap, out);
         track_matched[static_cast<size_t>(t)] = 1;
         cap_matched[static_cast<size_t>(c)] = 1;
-        out.id_of_label[static_cast<size_t>(cap.label)] = tr.id;
     }
     close_unmatched(track_matched, out);
-    for (size_t c = 0; c < caps.size(); ++c) {
-        if (cap_matched[c] || caps[c].area_px <= 0)
-            continue;
-        Track tr;
-        tr.id = m_next_id++;
-        tr.centre_mm = {caps[c].x_mm, caps[c].y_mm};
-        tr.diameter_mm = caps[c].diameter_mm;
-        tr.last_seen_scan = m_scan;
-        m_tracks.push_back(tr);
-        out.id_of_label[static_cast<size_t>(caps[c].label)] = tr.id;
-        out.events.push_back({tr.id, TrackEventKind::Appeared});
-    }
-    m_previous_labels = labels.clone();
-    m_previous_ids = out.id_of_label;
+    open_new_tracks(labels, caps, cap_matched, out);
     return out;
 }
 
@@ -218,15 +200,9 @@ TrackUpdate Tracker::update_iou(const cv::Mat& labels_in, const std::vector<CapM
     const auto matches = max_weight_matching(static_cast<int>(m_tracks.size()), static_cast<int>(caps.size()), edges);
     std::vector<char> track_matched(m_tracks.size(), 0), cap_matched(caps.size(), 0);
     for (const auto& [t, c] : matches) {
-        Track& tr = m_tracks[static_cast<size_t>(t)];
-        tr.centre_mm = {caps[static_cast<size_t>(c)].x_mm, caps[static_cast<size_t>(c)].y_mm};
-        tr.diameter_mm = caps[static_cast<size_t>(c)].diameter_mm;
-        tr.last_seen_scan = m_scan;
-        tr.missed = 0;
-        tr.state = TrackState::Growing;
+        claim(m_tracks[static_cast<size_t>(t)], caps[static_cast<size_t>(c)], out);
         track_matched[static_cast<size_t>(t)] = 1;
         cap_matched[static_cast<size_t>(c)] = 1;
-        out.id_of_label[static_cast<size_t>(caps[static_cast<size_t>(c)].label)] = tr.id;
     }
     // The paper's inactive tracks are never matched again: end them now,
     // counting the scans they stay inactive only for their final state.
@@ -240,6 +216,14 @@ TrackUpdate Tracker::update_iou(const cv::Mat& labels_in, const std::vector<CapM
         }
     m_tracks.erase(std::remove_if(m_tracks.begin(), m_tracks.end(), [](const Track& t) { return t.missed > 0; }),
                    m_tracks.end());
+    open_new_tracks(labels, caps, cap_matched, out);
+    return out;
+}
+
+// Caps no track claimed are new mushrooms; this scan's labels and ids are
+// kept for the next scan's mask IoU.
+void Tracker::open_new_tracks(const cv::Mat& labels, const std::vector<CapMeasurement>& caps,
+                              const std::vector<char>& cap_matched, TrackUpdate& out) {
     for (size_t c = 0; c < caps.size(); ++c) {
         if (cap_matched[c] || caps[c].area_px <= 0)
             continue;
@@ -254,7 +238,16 @@ TrackUpdate Tracker::update_iou(const cv::Mat& labels_in, const std::vector<CapM
     }
     m_previous_labels = labels.clone();
     m_previous_ids = out.id_of_label;
-    return out;
+}
+
+// A track takes this scan's cap.
+void Tracker::claim(Track& track, const CapMeasurement& cap, TrackUpdate& out) const {
+    track.centre_mm = {cap.x_mm, cap.y_mm};
+    track.diameter_mm = cap.diameter_mm;
+    track.last_seen_scan = m_scan;
+    track.missed = 0;
+    track.state = TrackState::Growing;
+    out.id_of_label[static_cast<size_t>(cap.label)] = track.id;
 }
 
 } // namespace capwatch::pipeline

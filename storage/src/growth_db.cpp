@@ -300,11 +300,9 @@ std::vector<MushroomRow> GrowthDb::mushrooms(const std::optional<std::string>& s
 }
 
 std::vector<MushroomRow> GrowthDb::open_mushrooms() const {
-    const std::string sql = std::string(kMushroomColumns) + "WHERE m.state IN ('growing', 'ready') ORDER BY m.id";
-    Statement s(m_handle->db, sql.c_str(), m_file);
-    std::vector<MushroomRow> out;
-    while (s.step())
-        out.push_back(mushroom_of(s));
+    std::vector<MushroomRow> out = mushrooms(std::string("growing"));
+    for (MushroomRow& r : mushrooms(std::string("ready")))
+        out.push_back(std::move(r));
     return out;
 }
 

@@ -84,6 +84,9 @@ private:
     std::vector<WeightedEdge> iou_edges(const cv::Mat& labels, size_t cap_count) const;
     TrackUpdate update_iou(const cv::Mat& labels, const std::vector<CapMeasurement>& caps);
     void close_unmatched(const std::vector<char>& matched, TrackUpdate& out);
+    void open_new_tracks(const cv::Mat& labels, const std::vector<CapMeasurement>& caps,
+                         const std::vector<char>& cap_matched, TrackUpdate& out);
+    void claim(Track& track, const CapMeasurement& cap, TrackUpdate& out) const;
 
     TrackConfig m_config;
     int m_next_id = 1;

@@ -312,4 +312,11 @@ int run_scans(const Config& config, const QueryOptions& opt) {
     return 0;
 }
 
+int run_export(const Config& config, const QueryOptions& opt) {
+    const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
+    for (const auto& [name, rows] : db.export_csv(opt.csv_dir))
+        std::printf("%-18s %8ld rows\n", (opt.csv_dir / name).string().c_str(), rows);
+    return 0;
+}
+
 } // namespace capwatch::app

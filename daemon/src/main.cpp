@@ -97,6 +97,11 @@ int main(int argc, char** argv) {
     add_query(scans);
     scans->add_option("--last", q.last, "only the last N")->check(CLI::Range(1, 1 << 30));
 
+    auto* exporter = cli.add_subcommand("export", "the whole growth database as CSV files");
+    exporter->add_option("--db", q.db, "growth database (default: <storage.state_dir>/growth.db)");
+    exporter->add_option("--csv", q.csv_dir, "folder for scans.csv, mushrooms.csv, observations.csv, events.csv")
+        ->required();
+
     CLI11_PARSE(cli, argc, argv);
     q.format = format == "json" ? app::OutputFormat::Json
                : format == "csv" ? app::OutputFormat::Csv
@@ -125,6 +130,8 @@ int main(int argc, char** argv) {
             return app::run_history(config, q);
         if (*scans)
             return app::run_scans(config, q);
+        if (*exporter)
+            return app::run_export(config, q);
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

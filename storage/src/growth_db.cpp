@@ -1,8 +1,11 @@
 #include "capwatch/storage/growth_db.h"
 
+#include "capwatch/storage/atomic_dir.h"
+
 #include <sqlite3.h>
 
 #include <cmath>
+#include <sstream>
 #include <utility>
 
 namespace capwatch::storage {
@@ -109,6 +112,17 @@ public:
         }
         sqlite3_reset(m_stmt);
         sqlite3_clear_bindings(m_stmt);
+    }
+    int columns() const { return sqlite3_column_count(m_stmt); }
+    std::string column_name(int col) const { return sqlite3_column_name(m_stmt, col); }
+    std::string header_line() const {
+        std::string h;
+        for (int c = 0; c < columns(); ++c) {
+            if (c)
+                h += ',';
+            h += column_name(c);
+        }
+        return h;
     }
     int64_t integer(int col) const { return sqlite3_column_int64(m_stmt, col); }
     double real(int col) const { return sqlite3_column_double(m_stmt, col); }
@@ -363,6 +377,59 @@ std::vector<ScanRow> GrowthDb::scans(int last) const {
 int GrowthDb::max_mushroom_id() const {
     Statement s(m_handle->db, "SELECT coalesce(max(id), 0) FROM mushrooms", m_file);
     return s.step() ? static_cast<int>(s.integer(0)) : 0;
+}
+
+std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& dir) const {
+    // Column lists, mm columns converted from their stored 0.1 mm.
+    const std::pair<const char*, const char*> tables[] = {
+        {"scans.csv", "SELECT scan_id, started_at, finished_at, status, reason, frames, timing_json, pipeline_version, "
+                      "config_hash, export_dir FROM scans ORDER BY seq"},
+        {"mushrooms.csv", "SELECT m.id, m.state, f.scan_id AS first_scan, l.scan_id AS last_scan FROM mushrooms m "
+                          "JOIN scans f ON f.seq = m.first_scan JOIN scans l ON l.seq = m.last_scan ORDER BY m.id"},
+        {"observations.csv",
+         "SELECT o.mushroom_id, s.scan_id, s.started_at, o.x_dmm / 10.0 AS x_mm, o.y_dmm / 10.0 AS y_mm, "
+         "o.diameter_dmm / 10.0 AS diameter_mm, o.feret_dmm / 10.0 AS feret_mm, o.height_dmm / 10.0 AS height_mm, "
+         "o.area_mm2, o.flatness_milli / 1000.0 AS flatness FROM observations o JOIN scans s ON s.seq = o.scan "
+         "ORDER BY o.scan, o.mushroom_id"},
+        {"events.csv", "SELECT s.scan_id, e.mushroom_id, e.kind FROM events e JOIN scans s ON s.seq = e.scan "
+                       "ORDER BY e.id"},
+    };
+    auto field = [](const char* text) {
+        const std::string v = text ? text : "";
+        if (v.find_first_of(",\"\n") == std::string::npos)
+            return v;
+        std::string out = "\"";
+        for (const char c : v)
+            out += c == '"' ? std::string("\"\"") : std::string(1, c);
+        return out + "\"";
+    };
+    StagedOutput out(dir);
+    std::vector<std::pair<std::string, long>> counts;
+    for (const auto& [name, sql] : tables) {
+        Statement s(m_handle->db, sql, m_file);
+        std::ostringstream csv;
+        long rows = 0;
+        bool header = false;
+        while (s.step()) {
+            const int n = s.columns();
+            if (!header) {
+                for (int c = 0; c < n; ++c)
+                    csv << (c ? "," : "") << s.column_name(c);
+                csv << "\n";
+                header = true;
+            }
+            for (int c = 0; c < n; ++c)
+                csv << (c ? "," : "") << field(s.text(c).c_str());
+            csv << "\n";
+            ++rows;
+        }
+        if (!header) // an empty table still gets its header
+            csv << s.header_line() << "\n";
+        out.write_text(name, csv.str());
+        counts.emplace_back(name, rows);
+    }
+    out.commit();
+    return counts;
 }
 
 void GrowthDb::set_max_pages(long pages) {

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -310,6 +311,18 @@ TEST_CASE("capwatch replay fills the growth database once; mushrooms, history an
     const Result unknown = run_cli("history 60000" + where, s.log);
     CHECK(unknown.exit_code == 1);
     CHECK_THAT(unknown.output, Contains("no mushroom 60000"));
+
+    const fs::path csv_dir = s.dir / "csv";
+    const Result exported = run_cli("export --csv '" + csv_dir.string() + "'" + where, s.log);
+    REQUIRE(exported.exit_code == 0);
+    std::ifstream obs(csv_dir / "observations.csv");
+    std::string header, first;
+    std::getline(obs, header);
+    std::getline(obs, first);
+    CHECK(header == "mushroom_id,scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness");
+    CHECK(std::count(first.begin(), first.end(), ',') == 9);
+    for (const char* f : {"scans.csv", "mushrooms.csv", "events.csv"})
+        CHECK(fs::is_regular_file(csv_dir / f));
 }
 
 TEST_CASE("capwatch refuses a database that is not one and scans that run backwards", "[cli][bad-input]") {

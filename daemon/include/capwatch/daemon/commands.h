@@ -75,10 +75,12 @@ struct QueryOptions {
     std::optional<std::string> state;  // mushrooms: growing | ready | harvested | lost
     int id = 0;                        // history
     int last = 0;                      // scans: 0 = all
+    std::filesystem::path csv_dir;     // export: where the CSV files go
 };
 
 int run_mushrooms(const Config& config, const QueryOptions& options);
 int run_history(const Config& config, const QueryOptions& options);
 int run_scans(const Config& config, const QueryOptions& options);
+int run_export(const Config& config, const QueryOptions& options);
 
 } // namespace capwatch::app

@@ -17,6 +17,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 struct sqlite3;
@@ -120,6 +121,10 @@ public:
     // Caps the file at `pages` database pages, so a write past it fails as
     // on a full disk (SQLITE_FULL). For tests, and for a hard size limit.
     void set_max_pages(long pages);
+    // The whole database as CSV files in `dir` (scans, mushrooms,
+    // observations, events), millimetres as mm. Written whole or not at all.
+    // Returns the rows written per file.
+    std::vector<std::pair<std::string, long>> export_csv(const std::filesystem::path& dir) const;
     // PRAGMA integrity_check: "ok" when sound.
     std::string integrity() const;
 

@@ -56,14 +56,6 @@ storage::CaptureSet open_input(const fs::path& input, std::vector<std::string>& 
     return set;
 }
 
-std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,
-                                              int threads) {
-    std::vector<storage::FrameImages> images(scan.frames.size());
-    parallel_for(static_cast<int>(images.size()), threads,
-                 [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(scan, static_cast<size_t>(i)); });
-    return images;
-}
-
 } // namespace
 
 int run_simulate(const Config& base, const SimulateOptions& opt) {
@@ -228,9 +220,9 @@ int run_segment(const Config& base, const SegmentOptions& opt) {
         for (const auto& w : processed.exported.warnings)
             spdlog::warn("scan {}: {}", id, w);
         storage::write_scan_export(opt.out, processed.exported);
-        const auto& t = processed.exported.timing_ms;
+        const storage::ScanExport& e = processed.exported;
         std::printf("scan %s  %3zu caps (%s)  stitch %.0f ms  segment %.1f ms  -> %s\n", id.c_str(),
-                    processed.exported.mushrooms.size(), config.segment.method.c_str(), t[1].second, t[2].second,
+                    e.mushrooms.size(), config.segment.method.c_str(), e.timing("stitch"), e.timing("segment"),
                     (opt.out / id).string().c_str());
         std::fflush(stdout);
     }

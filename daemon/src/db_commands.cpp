@@ -44,15 +44,6 @@ std::string config_hash(const Config& c) {
     return buf;
 }
 
-std::string csv_field(const std::string& s) {
-    if (s.find_first_of(",\"\n") == std::string::npos)
-        return s;
-    std::string out = "\"";
-    for (const char c : s)
-        out += c == '"' ? std::string("\"\"") : std::string(1, c);
-    return out + "\"";
-}
-
 void progress(bool terminal, size_t done, size_t total, const std::string& line) {
     if (terminal) {
         const int width = 30;
@@ -113,9 +104,7 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
     const bool terminal = ::isatty(STDOUT_FILENO) == 1;
     auto load = [&](size_t k) {
         const auto t0 = Clock::now();
-        std::vector<storage::FrameImages> images(infos[k].frames.size());
-        parallel_for(static_cast<int>(images.size()), opt.threads,
-                     [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(infos[k], static_cast<size_t>(i)); });
+        std::vector<storage::FrameImages> images = load_frames(set, infos[k], opt.threads);
         return std::make_pair(std::move(images), std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     };
     size_t stored = 0, skipped = 0;
@@ -183,12 +172,10 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
         db.store_scan(rec, obs, events, states);
         ++stored;
         char line[200];
-        std::snprintf(line, sizeof line, "scan %s  %3zu caps  %zu events  total %.0f ms (load %.0f ms)",
+        const storage::ScanExport& e = p.exported;
+        std::snprintf(line, sizeof line, "scan %s  %3zu caps  %zu events  stitch+segment+track %.0f ms (load %.0f ms)",
                       info.scan_id.c_str(), obs.size(), events.size(),
-                      p.exported.timing_ms.size() > 3 ? p.exported.timing_ms[1].second + p.exported.timing_ms[2].second +
-                                                            p.exported.timing_ms[3].second
-                                                      : 0.0,
-                      load_ms);
+                      e.timing("stitch") + e.timing("segment") + e.timing("track"), load_ms);
         progress(terminal, k + 1, infos.size(), line);
         k = after;
     }
@@ -224,7 +211,7 @@ int run_mushrooms(const Config& config, const QueryOptions& opt) {
         } else if (opt.format == OutputFormat::Csv) {
             std::printf("%d,%s,%s,%s,%.1f,%.1f,%.1f,%.1f,%.3f,%d,%s\n", m.id, m.state.c_str(), m.first_seen.c_str(),
                         m.last_seen.c_str(), m.diameter_mm, m.height_mm, m.x_mm, m.y_mm, g.rate_mm_per_h, g.ready ? 1 : 0,
-                        csv_field(g.reason).c_str());
+                        storage::csv_field(g.reason).c_str());
         } else {
             std::printf("%6d  %-9s  %-20s  %-20s  %8.1f  %7.1f  %8.2f  %s\n", m.id, m.state.c_str(),
                         m.first_seen.c_str(), m.last_seen.c_str(), m.diameter_mm, m.height_mm, g.rate_mm_per_h,
@@ -304,7 +291,7 @@ int run_scans(const Config& config, const QueryOptions& opt) {
     for (const auto& s : rows) {
         if (opt.format == OutputFormat::Csv)
             std::printf("%s,%s,%s,%s,%d,%d,%s\n", s.scan_id.c_str(), s.started_at.c_str(), s.finished_at.c_str(),
-                        s.status.c_str(), s.frames, s.mushrooms, csv_field(s.reason).c_str());
+                        s.status.c_str(), s.frames, s.mushrooms, storage::csv_field(s.reason).c_str());
         else
             std::printf("%-8s  %-20s  %-8s  %6d  %9d  %s\n", s.scan_id.c_str(), s.started_at.c_str(), s.status.c_str(),
                         s.frames, s.mushrooms, s.reason.c_str());

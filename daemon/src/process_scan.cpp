@@ -1,6 +1,7 @@
 #include "capwatch/daemon/process_scan.h"
 
 #include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/sim_scan.h"
 #include "capwatch/pipeline/overlay.h"
 
 #include <chrono>
@@ -13,6 +14,14 @@ double ms_since(Clock::time_point t0) {
     return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
 } // namespace
+
+std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,
+                                              int threads) {
+    std::vector<storage::FrameImages> images(scan.frames.size());
+    parallel_for(static_cast<int>(images.size()), threads,
+                 [&](int i) { images[static_cast<size_t>(i)] = set.load_frame(scan, static_cast<size_t>(i)); });
+    return images;
+}
 
 storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id) {
     storage::ExportMushroom m;

@@ -1,6 +1,7 @@
 #include "capwatch/storage/growth_db.h"
 
 #include "capwatch/storage/atomic_dir.h"
+#include "capwatch/storage/scan_export.h"
 
 #include <sqlite3.h>
 
@@ -394,15 +395,6 @@ std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& d
         {"events.csv", "SELECT s.scan_id, e.mushroom_id, e.kind FROM events e JOIN scans s ON s.seq = e.scan "
                        "ORDER BY e.id"},
     };
-    auto field = [](const char* text) {
-        const std::string v = text ? text : "";
-        if (v.find_first_of(",\"\n") == std::string::npos)
-            return v;
-        std::string out = "\"";
-        for (const char c : v)
-            out += c == '"' ? std::string("\"\"") : std::string(1, c);
-        return out + "\"";
-    };
     StagedOutput out(dir);
     std::vector<std::pair<std::string, long>> counts;
     for (const auto& [name, sql] : tables) {
@@ -419,7 +411,7 @@ std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& d
                 header = true;
             }
             for (int c = 0; c < n; ++c)
-                csv << (c ? "," : "") << field(s.text(c).c_str());
+                csv << (c ? "," : "") << csv_field(s.text(c));
             csv << "\n";
             ++rows;
         }

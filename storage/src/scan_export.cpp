@@ -98,6 +98,31 @@ double round3(double v) { return std::round(v * 1000.0) / 1000.0; }
 
 } // namespace
 
+double ScanExport::timing(const std::string& name) const {
+    for (const auto& [n, v] : timing_ms)
+        if (n == name)
+            return v;
+    return 0.0;
+}
+
+void ScanExport::set_timing(const std::string& name, double ms) {
+    for (auto& [n, v] : timing_ms)
+        if (n == name) {
+            v = ms;
+            return;
+        }
+    timing_ms.emplace_back(name, ms);
+}
+
+std::string csv_field(const std::string& text) {
+    if (text.find_first_of(",\"\n") == std::string::npos)
+        return text;
+    std::string out = "\"";
+    for (const char c : text)
+        out += c == '"' ? std::string("\"\"") : std::string(1, c);
+    return out + "\"";
+}
+
 std::string scan_json(const ScanExport& scan) {
     Json j;
     j["format"] = kScanExportFormat;
@@ -144,22 +169,8 @@ void write_scan_export(const fs::path& root, const ScanExport& scan) {
     write_image_file(dir.path() / "overlay.jpg", scan.overlay.empty() ? scan.mosaic : scan.overlay);
     const double store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ScanExport timed = scan;
-    auto set = [&](const std::string& name, double ms) {
-        for (auto& [n, v] : timed.timing_ms)
-            if (n == name) {
-                v = ms;
-                return;
-            }
-        timed.timing_ms.emplace_back(name, ms);
-    };
-    auto get = [&](const std::string& name) {
-        for (const auto& [n, v] : timed.timing_ms)
-            if (n == name)
-                return v;
-        return 0.0;
-    };
-    set("store", store_ms);
-    set("total", get("stitch") + get("segment") + get("track") + store_ms);
+    timed.set_timing("store", store_ms);
+    timed.set_timing("total", timed.timing("stitch") + timed.timing("segment") + timed.timing("track") + store_ms);
     // scan.json last: its presence says the images beside it are whole.
     write_text_file(dir.path() / "scan.json", scan_json(timed));
     dir.commit_replacing();

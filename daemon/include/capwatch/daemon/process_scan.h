@@ -26,6 +26,10 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
                            const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
                            const Config& config, double load_ms, pipeline::Tracker* tracker = nullptr);
 
+// Decodes a scan's frames, `threads` at a time (<= 0: all cores).
+std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,
+                                              int threads);
+
 // The export's mushroom record of a measured cap.
 storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id);
 

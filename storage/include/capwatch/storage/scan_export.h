@@ -50,6 +50,10 @@ struct ScanExport {
     cv::Mat labels;   // CV_16UC1
     cv::Mat mosaic;   // CV_8UC3, same size
     cv::Mat overlay;  // CV_8UC3, same size
+
+    // timing_ms by name: 0 when absent; set() adds or replaces.
+    double timing(const std::string& name) const;
+    void set_timing(const std::string& name, double ms);
 };
 
 // The scan.json text of an export.
@@ -64,6 +68,9 @@ void write_scan_export(const std::filesystem::path& root, const ScanExport& scan
 // Reads and validates one export folder <root>/<scan_id>. `with_images`:
 // also mosaic.png (labels.png is always read).
 ScanExport read_scan_export(const std::filesystem::path& scan_dir, bool with_images = false);
+
+// A field quoted for CSV when it holds a comma, a quote or a newline.
+std::string csv_field(const std::string& text);
 
 // Scan ids with an export folder under `root`, in increasing order.
 std::vector<std::string> exported_scan_ids(const std::filesystem::path& root);

@@ -181,7 +181,10 @@ void bench_database(int max_scans) {
             o.height_mm = o.diameter_mm * 0.7;
             o.area_mm2 = 0.785 * o.diameter_mm * o.diameter_mm;
             o.flatness = 0.7;
-            o.outline.assign(16, static_cast<uint8_t>(o.diameter_mm));
+            std::vector<double> radii;
+            for (int sector = 0; sector < 16; ++sector) // a slightly uneven outline, as real ones are
+                radii.push_back(0.5 * o.diameter_mm + 0.5 * ((sector * 7 + i) % 5 - 2));
+            o.outline = storage::encode_outline(radii);
             states.push_back({o.mushroom_id, o.diameter_mm >= 40.0 ? "ready" : "growing"});
             // A new life in this slot: the last one was picked.
             if ((k + i * kLife / kCaps) % kLife == 0 && generation > 0)

@@ -158,6 +158,7 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
             o.height_mm = m.cap_height_mm;
             o.area_mm2 = m.area_mm2;
             o.flatness = m.flatness;
+            o.outline = storage::encode_outline(m.outline_radius_mm);
             obs.push_back(o);
             states.push_back({m.id, m.cap_diameter_mm >= rule.target_diameter_mm ? "ready" : "growing"});
         }
@@ -237,7 +238,8 @@ int run_history(const Config& config, const QueryOptions& opt) {
                             {"feret_mm", o.feret_mm},
                             {"height_mm", o.height_mm},
                             {"area_mm2", o.area_mm2},
-                            {"flatness", o.flatness}});
+                            {"flatness", o.flatness},
+                            {"outline_radius_mm", o.outline_radius_mm}});
         const GrowthFigures g = growth_of(rows);
         nlohmann::ordered_json j = {{"id", opt.id},
                                     {"growth_mm_per_h", g.rate_mm_per_h},

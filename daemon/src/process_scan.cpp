@@ -37,6 +37,7 @@ storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id) {
     m.circularity = cap.circularity;
     m.flatness = cap.flatness;
     m.hidden_share = cap.hidden_share;
+    m.outline_radius_mm.assign(cap.outline_radius_mm.begin(), cap.outline_radius_mm.end());
     return m;
 }
 

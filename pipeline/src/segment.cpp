@@ -958,6 +958,51 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const Se
 
 // --- measurements -------------------------------------------------------------
 
+namespace {
+
+// The farthest outer corner of the outline pixels in each sector around the
+// cap centre. A sector no outline pixel falls in (a thin sliver of a cap
+// seen at a steep angle) takes the mean of its neighbours, so the outline
+// stays a closed star-shaped polygon.
+std::vector<float> sector_radii(const std::vector<cv::Point>& outline, const CapMeasurement& m, const Raster& raster) {
+    std::vector<float> r(static_cast<size_t>(kOutlineSectors), -1.0f);
+    if (outline.empty())
+        return {};
+    const double sx = raster.mm_per_px_x, sy = raster.mm_per_px_y;
+    for (const cv::Point& p : outline)
+        for (const cv::Point2d corner : {cv::Point2d(p.x, p.y), cv::Point2d(p.x + 1, p.y), cv::Point2d(p.x, p.y + 1),
+                                         cv::Point2d(p.x + 1, p.y + 1)}) {
+            const double dx = raster.x0_mm + corner.x * sx - m.x_mm;
+            const double dy = raster.y0_mm + corner.y * sy - m.y_mm;
+            double a = std::atan2(dy, dx);
+            if (a < 0)
+                a += 2.0 * kPi;
+            const int k = std::min(kOutlineSectors - 1, static_cast<int>(a / (2.0 * kPi) * kOutlineSectors));
+            float& rk = r[static_cast<size_t>(k)];
+            rk = std::max(rk, static_cast<float>(std::hypot(dx, dy)));
+        }
+    const std::vector<float> found = r;
+    for (int k = 0; k < kOutlineSectors; ++k) {
+        float& rk = r[static_cast<size_t>(k)];
+        if (rk >= 0)
+            continue;
+        float sum = 0;
+        int n = 0;
+        for (int step = 1; step < kOutlineSectors && n == 0; ++step)
+            for (const int j : {k - step, k + step}) {
+                const float v = found[static_cast<size_t>((j + kOutlineSectors) % kOutlineSectors)];
+                if (v >= 0) {
+                    sum += v;
+                    ++n;
+                }
+            }
+        rk = n ? sum / static_cast<float>(n) : 0.0f;
+    }
+    return r;
+}
+
+} // namespace
+
 std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat1f& height, const Raster& raster) {
     std::vector<CapMeasurement> caps;
     if (labels_in.empty())
@@ -1066,6 +1111,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat
             }
         }
         m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+        m.outline_radius_mm = sector_radii(outline, m, raster);
     }
     return caps;
 }

@@ -5,6 +5,7 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <utility>
@@ -64,10 +65,19 @@ const char* const kMigrations[] = {
     );
     CREATE INDEX events_by_mushroom ON events(mushroom_id);
     )sql",
+    // v2: each scan row carries its cap count. Counting observations per
+    // scan walked the whole observations table (its key leads with the
+    // mushroom), which a year's 16 million rows make seconds per scan.
+    R"sql(
+    ALTER TABLE scans ADD COLUMN caps INTEGER NOT NULL DEFAULT 0;
+    UPDATE scans SET caps = (SELECT count(*) FROM observations o WHERE o.scan = scans.seq);
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
 } // namespace
+
+std::span<const char* const> detail::migration_steps() { return kMigrations; }
 
 struct GrowthDb::Handle {
     sqlite3* db = nullptr;
@@ -130,6 +140,10 @@ public:
     std::string text(int col) const {
         const auto* t = sqlite3_column_text(m_stmt, col);
         return t ? reinterpret_cast<const char*>(t) : "";
+    }
+    std::vector<uint8_t> blob(int col) const {
+        const auto* b = static_cast<const uint8_t*>(sqlite3_column_blob(m_stmt, col));
+        return b ? std::vector<uint8_t>(b, b + sqlite3_column_bytes(m_stmt, col)) : std::vector<uint8_t>{};
     }
 
 private:
@@ -242,6 +256,11 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
         add_scan.bind(9, scan.pipeline_version).bind(10, scan.config_hash).bind(11, scan.export_dir);
         add_scan.run();
         const int64_t seq = sqlite3_last_insert_rowid(db);
+        {
+            Statement count(db, "UPDATE scans SET caps = ? WHERE seq = ?", m_file);
+            count.bind(1, static_cast<int64_t>(observations.size())).bind(2, seq);
+            count.run();
+        }
 
         Statement add_mushroom(db,
                                "INSERT INTO mushrooms (id, first_scan, last_scan, state) VALUES (?, ?, ?, 'growing') "
@@ -330,7 +349,7 @@ std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
     }
     Statement s(m_handle->db,
                 "SELECT s.scan_id, s.started_at, s.started_s, o.x_dmm, o.y_dmm, o.diameter_dmm, o.feret_dmm, "
-                "o.height_dmm, o.area_mm2, o.flatness_milli FROM observations o JOIN scans s ON s.seq = o.scan "
+                "o.height_dmm, o.area_mm2, o.flatness_milli, o.outline FROM observations o JOIN scans s ON s.seq = o.scan "
                 "WHERE o.mushroom_id = ? ORDER BY o.scan",
                 m_file);
     s.bind(1, mushroom_id);
@@ -347,6 +366,7 @@ std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
         r.height_mm = mm_of(s.integer(7));
         r.area_mm2 = static_cast<double>(s.integer(8));
         r.flatness = static_cast<double>(s.integer(9)) / 1000.0;
+        r.outline_radius_mm = decode_outline(s.blob(10));
         out.push_back(r);
     }
     return out;
@@ -355,7 +375,7 @@ std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
 std::vector<ScanRow> GrowthDb::scans(int last) const {
     Statement s(m_handle->db,
                 "SELECT * FROM (SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, "
-                "s.timing_json, (SELECT count(*) FROM observations o WHERE o.scan = s.seq), s.seq FROM scans s "
+                "s.timing_json, s.caps, s.seq FROM scans s "
                 "ORDER BY s.seq DESC LIMIT ?) ORDER BY 9",
                 m_file);
     s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
@@ -422,6 +442,22 @@ std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& d
     }
     out.commit();
     return counts;
+}
+
+std::vector<uint8_t> encode_outline(const std::vector<double>& radius_mm) {
+    std::vector<uint8_t> bytes;
+    bytes.reserve(radius_mm.size());
+    for (const double r : radius_mm)
+        bytes.push_back(static_cast<uint8_t>(std::clamp(std::lround(r / kOutlineUnitMm), 0L, 255L)));
+    return bytes;
+}
+
+std::vector<double> decode_outline(const std::vector<uint8_t>& bytes) {
+    std::vector<double> radius_mm;
+    radius_mm.reserve(bytes.size());
+    for (const uint8_t b : bytes)
+        radius_mm.push_back(b * kOutlineUnitMm);
+    return radius_mm;
 }
 
 void GrowthDb::set_max_pages(long pages) {

@@ -130,7 +130,10 @@ std::string scan_json(const ScanExport& scan) {
     j["started_at"] = scan.started_at;
     j["raster"] = raster_json(scan.raster);
     Json& list = j["mushrooms"] = Json::array();
-    for (const ExportMushroom& m : scan.mushrooms)
+    for (const ExportMushroom& m : scan.mushrooms) {
+        Json outline = Json::array();
+        for (const double r : m.outline_radius_mm)
+            outline.push_back(std::round(r * 10.0) / 10.0);
         list.push_back({{"id", m.id},
                         {"x_mm", round3(m.x_mm)},
                         {"y_mm", round3(m.y_mm)},
@@ -142,7 +145,9 @@ std::string scan_json(const ScanExport& scan) {
                         {"feret_mm", round3(m.feret_mm)},
                         {"circularity", round3(m.circularity)},
                         {"flatness", round3(m.flatness)},
-                        {"hidden_share", round3(m.hidden_share)}});
+                        {"hidden_share", round3(m.hidden_share)},
+                        {"outline_radius_mm", std::move(outline)}});
+    }
     j["harvested_ids"] = scan.harvested_ids;
     Json& timing = j["timing_ms"] = Json::object();
     for (const auto& [name, ms] : scan.timing_ms)
@@ -226,6 +231,16 @@ ScanExport read_scan_export(const fs::path& scan_dir, bool with_images) {
         extra("circularity", e.circularity);
         extra("flatness", e.flatness);
         extra("hidden_share", e.hidden_share);
+        if (n.contains("outline_radius_mm")) {
+            const Json& o = n["outline_radius_mm"];
+            if (!o.is_array())
+                m.fail("outline_radius_mm", "expected an array of radii in mm");
+            for (const Json& radius : o) {
+                if (!radius.is_number() || radius.get<double>() < 0 || radius.get<double>() > 1e4)
+                    m.fail("outline_radius_mm", "expected radii in [0, 10000] mm, got " + radius.dump());
+                e.outline_radius_mm.push_back(radius.get<double>());
+            }
+        }
         scan.mushrooms.push_back(e);
     }
     if (j.contains("harvested_ids")) {

@@ -305,6 +305,17 @@ TEST_CASE("capwatch replay fills the growth database once; mushrooms, history an
     const Result csv = run_cli("history " + std::to_string(id) + " --csv" + where, s.log);
     REQUIRE(csv.exit_code == 0);
     CHECK(csv.output.rfind("scan_id,started_at,x_mm,y_mm,diameter_mm", 0) == 0);
+    // Each observation carries the cap's compact outline, consistent with its size.
+    const Result hj = run_cli("history " + std::to_string(id) + " --json" + where, s.log);
+    REQUIRE(hj.exit_code == 0);
+    const auto obs0 = nlohmann::json::parse(hj.output)["observations"][0];
+    const auto radii = obs0["outline_radius_mm"].get<std::vector<double>>();
+    REQUIRE(radii.size() == 16);
+    std::vector<double> sorted = radii;
+    std::sort(sorted.begin(), sorted.end());
+    const double d = obs0["diameter_mm"].get<double>();
+    CHECK(sorted[8] > 0.3 * d);
+    CHECK(sorted[8] < 0.7 * d);
     const Result table = run_cli("mushrooms" + where, s.log);
     CHECK_THAT(table.output, Contains("readiness"));
 

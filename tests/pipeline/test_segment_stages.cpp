@@ -210,6 +210,10 @@ TEST_CASE("measurements are true sizes at any raster resolution", "[segment]") {
         CHECK(c.circularity > 0.85);
         CHECK(c.flatness == Approx(24.0 / 30.0).margin(0.03));
         CHECK(c.hidden_share == 0.0);
+        // The compact outline of a disc: every sector at its radius.
+        REQUIRE(c.outline_radius_mm.size() == static_cast<size_t>(kOutlineSectors));
+        for (const float r : c.outline_radius_mm)
+            CHECK(r == Approx(15).margin(0.2 + 0.75 * mm_per_px));
     }
 }
 
@@ -224,6 +228,14 @@ TEST_CASE("a partly hidden cap is measured whole from its free outline", "[segme
     CHECK(hidden.visible_diameter_mm < 36.0);           // what shows is smaller ...
     CHECK(hidden.diameter_mm == Approx(40).margin(1.5)); // ... the cap is not
     CHECK(std::hypot(hidden.x_mm - 110, hidden.y_mm - 100) < 1.5);
+    // Its outline reaches the whole radius on the free side (+x, sectors
+    // around 0 degrees) and falls short where the neighbour covers it.
+    REQUIRE(hidden.outline_radius_mm.size() == static_cast<size_t>(kOutlineSectors));
+    const auto& r = hidden.outline_radius_mm;
+    CHECK(r[0] == Approx(20).margin(1.5));
+    CHECK(r[kOutlineSectors - 1] == Approx(20).margin(1.5));
+    CHECK(r[kOutlineSectors / 2] < 15.0);
+    CHECK(r[kOutlineSectors / 2 - 1] < 15.0);
 }
 
 TEST_CASE("segment finds every cap of a synthetic bed, none on the rim, by both methods", "[segment]") {

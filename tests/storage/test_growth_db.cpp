@@ -150,3 +150,73 @@ TEST_CASE("growth db: an empty SQLite file is migrated to the current schema", "
     GrowthDb again = GrowthDb::open(file);
     CHECK(again.observation_count() == 1);
 }
+
+TEST_CASE("growth db: every older schema version migrates to the newest, data kept", "[db]") {
+    const auto steps = capwatch::storage::detail::migration_steps();
+    REQUIRE(steps.size() == static_cast<size_t>(kGrowthDbVersion));
+    for (int from = 0; from < kGrowthDbVersion; ++from) {
+        INFO("from version " << from);
+        TempDir dir("db");
+        const fs::path file = dir / "old.db";
+        // The database as a capwatch of version `from` left it.
+        for (int v = 0; v < from; ++v)
+            raw_exec(file, steps[static_cast<size_t>(v)]);
+        raw_exec(file, "PRAGMA user_version = " + std::to_string(from));
+        if (from >= 1) // two scans in the version 1 shape, with 3 and 2 caps
+            raw_exec(file, R"sql(
+                INSERT INTO scans VALUES (1, '000001', '2025-03-18T08:00:00Z', '2025-03-18T08:02:00Z', 1742284800,
+                                          'ok', '', 17, '{}', 'v1', 'h', '/x');
+                INSERT INTO scans VALUES (2, '000002', '2025-03-18T08:10:00Z', '2025-03-18T08:12:00Z', 1742285400,
+                                          'ok', '', 17, '{}', 'v1', 'h', '/x');
+                INSERT INTO mushrooms VALUES (1, 1, 2, 'growing'), (2, 1, 2, 'growing'), (3, 1, 1, 'lost');
+                INSERT INTO observations VALUES (1, 1, 100, 200, 250, 260, 180, 490, 720, NULL),
+                                                (2, 1, 400, 200, 300, 310, 200, 700, 660, NULL),
+                                                (3, 1, 700, 200, 150, 160, 100, 180, 660, NULL),
+                                                (1, 2, 100, 200, 262, 270, 185, 540, 706, NULL),
+                                                (2, 2, 400, 200, 311, 320, 204, 760, 656, NULL);
+            )sql");
+        {
+            GrowthDb db = GrowthDb::open(file);
+            CHECK(db.schema_version() == kGrowthDbVersion);
+            CHECK(db.integrity() == "ok");
+            if (from >= 1) {
+                const auto scans = db.scans();
+                REQUIRE(scans.size() == 2);
+                CHECK(scans[0].mushrooms == 3); // backfilled by the step to version 2
+                CHECK(scans[1].mushrooms == 2);
+                const auto h = db.history(1);
+                REQUIRE(h.size() == 2);
+                CHECK(h[1].diameter_mm == Approx(26.2));
+                CHECK(h[1].outline_radius_mm.empty()); // none stored before outlines were
+            }
+            // And a new scan goes in on top.
+            ScanRecord next = scan_record(3);
+            db.store_scan(next, observations(3, 2), {}, {});
+            CHECK(db.scans().back().mushrooms == 2);
+        }
+        // The migrated file opens read-only without another step.
+        CHECK(GrowthDb::open(file, true).schema_version() == kGrowthDbVersion);
+    }
+}
+
+TEST_CASE("growth db: cap outlines are kept to half a millimetre", "[db]") {
+    const std::vector<double> radii = {10.0, 10.24, 10.26, 0.0, 127.5, 200.0, -3.0};
+    const std::vector<double> back = decode_outline(encode_outline(radii));
+    REQUIRE(back.size() == radii.size());
+    CHECK(back[0] == 10.0);
+    CHECK(back[1] == 10.0);
+    CHECK(back[2] == 10.5);
+    CHECK(back[3] == 0.0);
+    CHECK(back[4] == 127.5);
+    CHECK(back[5] == 127.5); // clamped to what a byte holds, not wrapped
+    CHECK(back[6] == 0.0);
+
+    TempDir dir("db");
+    GrowthDb db = GrowthDb::open(dir / "growth.db");
+    std::vector<ObservationRecord> obs = observations(1, 1);
+    obs[0].outline = encode_outline({12.0, 12.5, 13.0, 11.5});
+    db.store_scan(scan_record(1), obs, {}, {});
+    const auto h = db.history(1);
+    REQUIRE(h.size() == 1);
+    CHECK(h[0].outline_radius_mm == std::vector<double>{12.0, 12.5, 13.0, 11.5});
+}

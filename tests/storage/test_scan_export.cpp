@@ -34,6 +34,7 @@ ScanExport sample_export(const std::string& id = "000007") {
     a.area_mm2 = 144.0;
     a.feret_mm = 16.9;
     a.flatness = 0.685;
+    a.outline_radius_mm = {6.75, 6.8, 7.04};
     ExportMushroom b = a;
     b.id = 300;
     b.x_mm = -241.0;
@@ -85,6 +86,7 @@ TEST_CASE("a scan export is written whole per the contract and reads back", "[st
     CHECK(back.mushrooms.size() == 2);
     CHECK(back.mushrooms[0].cap_height_mm == Approx(9.25));
     CHECK(back.mushrooms[0].feret_mm == Approx(16.9));
+    CHECK(back.mushrooms[0].outline_radius_mm == std::vector<double>{6.8, 6.8, 7.0}); // kept to 0.1 mm
     CHECK(back.labels.type() == CV_16UC1);
     CHECK(back.labels.at<uint16_t>(12, 22) == 300);
     CHECK(back.mosaic.size() == back.labels.size());
@@ -124,6 +126,8 @@ TEST_CASE("a broken scan export is refused naming the file and the field", "[sto
     expect_error([](auto& j) { j["raster"]["mm_per_px_y"] = 0; }, "raster.mm_per_px_y");
     expect_error([](auto& j) { j["scan_id"] = "000008"; }, "does not match its folder");
     expect_error([](auto& j) { j["started_at"] = "yesterday"; }, "started_at");
+    expect_error([](auto& j) { j["mushrooms"][0]["outline_radius_mm"][1] = -2; },
+                 "mushrooms[0].outline_radius_mm: expected radii");
 
     std::ofstream(json) << good.substr(0, good.size() / 2);
     CHECK_THROWS_WITH(read_scan_export(scan), Contains("not JSON") && Contains("byte"));

@@ -85,6 +85,10 @@ struct SegmentConfig {
 };
 
 // One cap, in bed coordinates.
+// Sectors of a cap's compact outline: 16 radii, 22.5 degrees apart (enough
+// for a picker to place its cup; 16 bytes an observation in the database).
+inline constexpr int kOutlineSectors = 16;
+
 struct CapMeasurement {
     int label = 0;                   // value in the label image
     int area_px = 0;                 // visible pixels
@@ -99,6 +103,11 @@ struct CapMeasurement {
     double circularity = 0;          // 4 pi A / P^2 of the visible mask, 1 for a disc
     double flatness = 0;             // height over diameter: falls as the cap opens (maturity cue)
     double hidden_share = 0;         // share of the outline that borders another cap
+    // Compact outline of the visible mask, in bed mm around (x_mm, y_mm):
+    // radius k is the farthest outline point in the sector centred on
+    // angle (k + 0.5) * 360 / kOutlineSectors degrees, measured from +x
+    // towards +y. Empty when the cap has no outline (never, for a kept cap).
+    std::vector<float> outline_radius_mm;
 };
 
 struct Segmentation {

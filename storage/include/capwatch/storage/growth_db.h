@@ -16,6 +16,7 @@
 #include <filesystem>
 #include <memory>
 #include <optional>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
@@ -36,7 +37,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 1;
+inline constexpr int kGrowthDbVersion = 2;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -56,8 +57,21 @@ struct ObservationRecord {
     int mushroom_id = 0;
     double x_mm = 0, y_mm = 0;
     double diameter_mm = 0, feret_mm = 0, height_mm = 0, area_mm2 = 0, flatness = 0;
-    std::vector<uint8_t> outline; // compact outline: radius per sector, 0.5 mm units
+    std::vector<uint8_t> outline; // compact outline: encode_outline() of the radii per sector
 };
+
+// A cap outline's radii (mm, one per sector) as one byte each, in 0.5 mm
+// units up to 127.5 mm: 16 bytes a cap (16 sectors), 0.26 GB of a year's
+// 16 million observations.
+inline constexpr double kOutlineUnitMm = 0.5;
+std::vector<uint8_t> encode_outline(const std::vector<double>& radius_mm);
+std::vector<double> decode_outline(const std::vector<uint8_t>& bytes);
+
+namespace detail {
+// The schema's steps: step v takes version v to v + 1. For tests that build
+// a database as an older capwatch left it.
+std::span<const char* const> migration_steps();
+} // namespace detail
 
 struct EventRecord {
     int mushroom_id = 0;
@@ -83,6 +97,7 @@ struct ObservationRow {
     std::string scan_id, started_at;
     double started_s = 0;
     double x_mm = 0, y_mm = 0, diameter_mm = 0, feret_mm = 0, height_mm = 0, area_mm2 = 0, flatness = 0;
+    std::vector<double> outline_radius_mm; // around (x_mm, y_mm); empty when none was stored
 };
 
 struct ScanRow {

@@ -37,6 +37,9 @@ struct ExportMushroom {
     double circularity = 0;
     double flatness = 0;
     double hidden_share = 0;
+    // The cap's compact outline: radii in mm around (x_mm, y_mm), sector k
+    // centred on (k + 0.5) * 360 / n degrees from +x towards +y.
+    std::vector<double> outline_radius_mm;
 };
 
 struct ScanExport {

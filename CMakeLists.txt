@@ -20,6 +20,12 @@ option(CAPWATCH_BUILD_TESTS "Build the unit and integration tests" ON)
 add_library(capwatch_warnings INTERFACE)
 target_compile_options(capwatch_warnings INTERFACE -Wall -Wextra -Wshadow -Wnon-virtual-dtor
                                                    -Wold-style-cast -Wcast-align -Wpedantic)
+# GCC 12 warns -Wrestrict on "text" + std::to_string(n) inside libstdc++
+# itself (GCC bug 105651, fixed in 13): a false positive, not our code.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12
+   AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  target_compile_options(capwatch_warnings INTERFACE -Wno-restrict)
+endif()
 if(CAPWATCH_WERROR)
   target_compile_options(capwatch_warnings INTERFACE -Werror)
 endif()
@@ -31,6 +37,11 @@ find_package(nlohmann_json 3.10 REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(Threads REQUIRED)
+# libgpiod v1 (1.6 on Debian 12 and Ubuntu 22.04) and libusb-1.0 ship no
+# CMake package; pkg-config finds them (in the sysroot, when cross building).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(gpiod REQUIRED IMPORTED_TARGET libgpiod<2)
+pkg_check_modules(libusb REQUIRED IMPORTED_TARGET libusb-1.0)
 
 # yaml-cpp 0.7 exports the target `yaml-cpp` without a namespace and without
 # include directories on some distributions; normalise it once here.

@@ -30,7 +30,7 @@ if(CAPWATCH_WERROR)
   target_compile_options(capwatch_warnings INTERFACE -Werror)
 endif()
 
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d videoio)
 find_package(spdlog REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)

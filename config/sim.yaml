@@ -22,6 +22,9 @@ rail:
   travel_mm: 1000.0
   feed_mm_per_min: 3000.0
   settle_s: 0.5
+  homing: true             # $H at start-up; the switch at rail 0 (home_at_max: false)
+  park_mm: 0.0
+  sim_speedup: 10.0        # sim: the simulated GRBL runs 10x real time
 
 light:
   backend: none            # none | gpio

@@ -11,6 +11,7 @@ add_library(capwatch_app STATIC
   src/sim_scan.cpp
   src/stitch_check.cpp
   src/time_text.cpp
+  src/hw_commands.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE

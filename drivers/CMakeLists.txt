@@ -14,14 +14,17 @@ add_library(capwatch_drivers STATIC
   rail/src/rail.cpp
   gpio/src/gpio.cpp
   usb/src/usb.cpp
+  camera/src/camera.cpp
+  camera/src/zed_camera.cpp
 )
 target_include_directories(capwatch_drivers PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/sim/include
   ${CMAKE_CURRENT_SOURCE_DIR}/serial/include
   ${CMAKE_CURRENT_SOURCE_DIR}/rail/include
   ${CMAKE_CURRENT_SOURCE_DIR}/gpio/include
-  ${CMAKE_CURRENT_SOURCE_DIR}/usb/include)
+  ${CMAKE_CURRENT_SOURCE_DIR}/usb/include
+  ${CMAKE_CURRENT_SOURCE_DIR}/camera/include)
 target_link_libraries(capwatch_drivers
-  PUBLIC capwatch::opencv Threads::Threads
+  PUBLIC capwatch::opencv opencv_calib3d opencv_videoio Threads::Threads
   PRIVATE capwatch_warnings PkgConfig::gpiod PkgConfig::libusb util)
 add_library(capwatch::drivers ALIAS capwatch_drivers)

@@ -46,6 +46,22 @@ RailConfig parse_rail(const YamlMap& y) {
     r.feed_mm_per_min = y.number("feed_mm_per_min", 1.0, 100000.0, r.feed_mm_per_min);
     r.settle_s = y.number("settle_s", 0.0, 60.0, r.settle_s);
     r.home_each_scan = y.boolean("home_each_scan", r.home_each_scan);
+    r.usb_id = y.string("usb_id", "");
+    r.axis = y.choice("axis", {"X", "Y", "Z"}, r.axis);
+    r.accel_mm_per_s2 = y.number("accel_mm_per_s2", 1.0, 100000.0, r.accel_mm_per_s2);
+    r.steps_per_mm = y.number("steps_per_mm", 0.01, 100000.0, r.steps_per_mm);
+    r.homing = y.boolean("homing", r.homing);
+    r.home_at_max = y.boolean("home_at_max", r.home_at_max);
+    r.allow_unlock = y.boolean("allow_unlock", r.allow_unlock);
+    r.write_settings = y.boolean("write_settings", r.write_settings);
+    r.park_mm = y.number("park_mm", 0.0, r.travel_mm, r.park_mm);
+    r.position_tolerance_mm = y.number("position_tolerance_mm", 0.001, 10.0, r.position_tolerance_mm);
+    r.banner_timeout_s = y.number("banner_timeout_s", 0.1, 60.0, r.banner_timeout_s);
+    r.reply_timeout_s = y.number("reply_timeout_s", 0.05, 60.0, r.reply_timeout_s);
+    r.homing_timeout_s = y.number("homing_timeout_s", 1.0, 600.0, r.homing_timeout_s);
+    r.sim_speedup = y.number("sim_speedup", 0.1, 1000.0, r.sim_speedup);
+    if (r.home_each_scan && !r.homing)
+        y.fail("home_each_scan", "needs homing: true");
     if (r.stop_mm(r.stops - 1) > r.travel_mm)
         y.fail("stops", "the last stop (" + std::to_string(r.stop_mm(r.stops - 1)) + " mm) lies beyond travel_mm (" +
                             std::to_string(r.travel_mm) + " mm)");

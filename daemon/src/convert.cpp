@@ -90,4 +90,36 @@ std::vector<pipeline::Frame> to_pipeline_frames(const storage::ScanInfo& scan,
     return frames;
 }
 
+drivers::RailOptions to_drivers(const RailConfig& r) {
+    drivers::RailOptions o;
+    o.port = r.port;
+    o.baud = r.baud;
+    o.axis = r.axis.at(0);
+    o.travel_mm = r.travel_mm;
+    o.feed_mm_per_min = r.feed_mm_per_min;
+    o.accel_mm_per_s2 = r.accel_mm_per_s2;
+    o.steps_per_mm = r.steps_per_mm;
+    o.homing = r.homing;
+    o.home_at_max = r.home_at_max;
+    o.allow_unlock = r.allow_unlock;
+    o.write_settings = r.write_settings;
+    o.position_tolerance_mm = r.position_tolerance_mm;
+    o.park_mm = r.park_mm;
+    o.banner_timeout_s = r.banner_timeout_s;
+    o.reply_timeout_s = r.reply_timeout_s;
+    o.homing_timeout_s = r.homing_timeout_s;
+    o.sim_speedup = r.sim_speedup;
+    o.usb_id = r.usb_id;
+    return o;
+}
+
+drivers::LightOptions to_drivers(const LightConfig& l) {
+    drivers::LightOptions o;
+    o.line.chip = l.chip;
+    o.line.line = l.line;
+    o.line.active_low = l.active_low;
+    o.warmup_s = l.warmup_s;
+    return o;
+}
+
 } // namespace capwatch::app

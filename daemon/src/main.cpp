@@ -13,6 +13,9 @@ int main(int argc, char** argv) {
     using namespace capwatch;
     CLI::App cli{"capwatch: watches a bed of button mushrooms grow"};
     cli.require_subcommand(1);
+    // Options of the whole program (--config) may follow the subcommand;
+    // subcommands inherit this when they are added below.
+    cli.fallthrough();
     std::optional<std::filesystem::path> config_file;
     std::string log_level = "info";
     cli.add_option("--config", config_file, "config file (default: the embedded config/sim.yaml)")->check(CLI::ExistingFile);
@@ -102,7 +105,18 @@ int main(int argc, char** argv) {
     exporter->add_option("--csv", q.csv_dir, "folder for scans.csv, mushrooms.csv, observations.csv, events.csv")
         ->required();
 
+    app::RailCommand rc;
+    auto* rail = cli.add_subcommand("rail", "bring-up: drive the rail alone (status, home, move MM, scan)");
+    rail->add_option("ACTION", rc.action, "status | home | move | scan (every stop, then park)")
+        ->required()
+        ->check(CLI::IsMember({"status", "home", "move", "scan"}));
+    rail->add_option("MM", rc.mm, "move: target in rail mm");
+
     CLI11_PARSE(cli, argc, argv);
+    if (*rail && rc.action == "move" && rail->count("MM") == 0) {
+        std::fprintf(stderr, "capwatch rail move: needs the target, e.g. capwatch rail move 120\n");
+        return 2;
+    }
     q.format = format == "json" ? app::OutputFormat::Json
                : format == "csv" ? app::OutputFormat::Csv
                                  : app::OutputFormat::Table;
@@ -132,6 +146,8 @@ int main(int argc, char** argv) {
             return app::run_scans(config, q);
         if (*exporter)
             return app::run_export(config, q);
+        if (*rail)
+            return app::run_rail(config, rc);
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

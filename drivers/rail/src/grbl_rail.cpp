@@ -38,7 +38,8 @@ std::string GrblRail::describe() const {
 }
 
 double GrblRail::work_of(double rail_mm) const { return m_opt.home_at_max ? rail_mm : -rail_mm; }
-double GrblRail::rail_of(double work) const { return m_opt.home_at_max ? work : -work; }
+// (+ 0.0 turns -0.0 into 0.0, which reads better in a log.)
+double GrblRail::rail_of(double work) const { return (m_opt.home_at_max ? work : -work) + 0.0; }
 
 GrblRail::Clock::time_point GrblRail::after(double seconds) const {
     return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
@@ -84,7 +85,8 @@ std::optional<Reply> GrblRail::next_reply(Clock::time_point deadline) {
             case Reply::Kind::Message:
                 if (r.text.find("to unlock") != std::string::npos)
                     m_locked = true;
-                note("GRBL: [" + r.text + "]");
+                if (r.text.rfind("MSG:", 0) == 0) // not the $# offsets and other listings
+                    note("GRBL: [" + r.text + "]");
                 break;
             case Reply::Kind::Alarm:
                 m_locked = true;
@@ -320,13 +322,14 @@ void GrblRail::unlock_or_fail(const std::string& why) {
     m_locked = false;
 }
 
-void GrblRail::init() {
+void GrblRail::init(bool ready) {
     m_warnings.clear();
     connect();
     read_settings();
     check_settings();
     read_offsets();
-    if (m_opt.homing)
+    if (!ready) {
+    } else if (m_opt.homing)
         home();
     else if (m_locked)
         unlock_or_fail("the controller starts locked");

@@ -3,6 +3,7 @@
 #include "capwatch/drivers/rail.h"
 #include "capwatch/drivers/usb.h"
 
+#include <algorithm>
 #include <utility>
 
 namespace capwatch::drivers {
@@ -14,7 +15,7 @@ GrblRail::StreamOpener serial_opener(RailOptions options) {
         std::string port = options.port;
         if (port == "auto") {
             const UsbScan scan = scan_usb();
-            port = find_rail_tty(scan).value_or("");
+            port = find_rail_tty(scan, parse_usb_match(options.usb_id)).value_or("");
             if (port.empty())
                 throw SerialError("rail port auto: no GRBL controller (Arduino or CH340/FTDI serial) found on USB" +
                                       (scan.error.empty() ? std::string() : " (" + scan.error + ")"),
@@ -33,7 +34,7 @@ public:
         o.port = m_sim.slave_path();
         m_rail = std::make_unique<GrblRail>(serial_opener(o), o, std::move(log));
     }
-    void init() override { m_rail->init(); }
+    void init(bool ready) override { m_rail->init(ready); }
     void home() override { m_rail->home(); }
     void move_to(double rail_mm) override { m_rail->move_to(rail_mm); }
     RailStatus status() override { return m_rail->status(); }

@@ -83,4 +83,12 @@ int run_history(const Config& config, const QueryOptions& options);
 int run_scans(const Config& config, const QueryOptions& options);
 int run_export(const Config& config, const QueryOptions& options);
 
+// Bring-up of a new rig: the rail alone.
+struct RailCommand {
+    std::string action;                 // status | home | move | scan
+    double mm = 0;                      // move: target in rail mm
+};
+
+int run_rail(const Config& config, const RailCommand& command);
+
 } // namespace capwatch::app

@@ -33,6 +33,21 @@ struct RailConfig {
     double feed_mm_per_min = 3000.0;
     double settle_s = 0.5;
     bool home_each_scan = false;
+    // grbl (and sim, which runs the same driver against a simulated GRBL):
+    std::string usb_id;                 // port auto: "VID:PID[:SERIAL]"; empty = any Arduino/USB-serial
+    std::string axis = "Y";             // GRBL axis of the rail's stepper
+    double accel_mm_per_s2 = 200.0;     // expected $12x, and move timeouts
+    double steps_per_mm = 80.0;         // expected $10x
+    bool homing = true;                 // $H at start-up (and each scan with home_each_scan)
+    bool home_at_max = false;           // the homing switch is at travel_mm, not at 0
+    bool allow_unlock = false;          // $X after an alarm when homing is off
+    bool write_settings = false;        // write $10x/$11x/$12x/$13x/$22 when they differ
+    double park_mm = 0.0;               // where the rail waits between scans
+    double position_tolerance_mm = 0.05;
+    double banner_timeout_s = 3.0;
+    double reply_timeout_s = 2.0;
+    double homing_timeout_s = 60.0;
+    double sim_speedup = 1.0;           // sim: simulated seconds per real second
     double stop_mm(int i) const { return first_stop_mm + i * spacing_mm; }
 };
 

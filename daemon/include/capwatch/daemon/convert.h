@@ -3,6 +3,8 @@
 // include each other; only the daemon knows them all.
 
 #include "capwatch/daemon/config.h"
+#include "capwatch/drivers/gpio.h"
+#include "capwatch/drivers/rail.h"
 #include "capwatch/pipeline/segment.h"
 #include "capwatch/pipeline/stitch.h"
 #include "capwatch/sim/bed_model.h"
@@ -18,6 +20,8 @@ pipeline::BedRegion to_pipeline(const storage::BedInfo& bed);
 pipeline::StitchConfig to_pipeline(const StitchSettings& settings);
 pipeline::SegmentConfig to_pipeline(const SegmentSettings& settings);
 storage::RasterInfo to_storage(const pipeline::Raster& raster);
+drivers::RailOptions to_drivers(const RailConfig& rail);
+drivers::LightOptions to_drivers(const LightConfig& light);
 
 storage::CaptureInfo capture_info(const Config& config, const std::string& description);
 sim::SimCamera to_sim(const CameraConfig& camera);

@@ -30,7 +30,7 @@ public:
 
     GrblRail(StreamOpener open, RailOptions options, RailLog log = {});
 
-    void init() override;
+    void init(bool ready = true) override;
     void home() override;
     void move_to(double rail_mm) override;
     RailStatus status() override;

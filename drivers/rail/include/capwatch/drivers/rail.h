@@ -39,6 +39,7 @@ struct RailStatus {
 
 struct RailOptions {
     std::string port;                 // grbl: tty path ("auto": found by USB id)
+    std::string usb_id;               // port auto: "VID:PID[:SERIAL]"; empty = any Arduino/USB-serial
     int baud = 115200;
     char axis = 'Y';                  // the GRBL axis the rail's stepper is wired to
     double travel_mm = 1000.0;        // usable travel; targets outside [0, travel] are refused
@@ -65,8 +66,10 @@ using RailLog = std::function<void(const std::string& line)>;
 class Rail {
 public:
     virtual ~Rail() = default;
-    // Connects and checks the controller (and homes when configured).
-    virtual void init() = 0;
+    // Connects and checks the controller; `ready` also homes (when
+    // configured) or unlocks (when allowed), so moves can follow. Without
+    // it the controller is only inspected: nothing moves or unlocks.
+    virtual void init(bool ready = true) = 0;
     virtual void home() = 0;
     // Absolute move; returns once stopped at the target within tolerance.
     virtual void move_to(double rail_mm) = 0;

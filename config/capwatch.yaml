@@ -3,7 +3,8 @@
 
 camera:
   backend: zed
-  device: /dev/video0          # or the udev name, e.g. /dev/capwatch-camera
+  device: /dev/capwatch-zed    # the udev rules' name; /dev/videoN, or "auto" (USB vendor 2b03, serial below)
+  serial: "12345678"           # auto: which ZED, when there are several
   calibration_file: /etc/capwatch/SN12345678.conf   # ZED factory calibration, by serial
   width: 1280
   height: 720
@@ -14,10 +15,18 @@ camera:
   depth_unit_mm: 0.1
   height_mm: 749.0             # measured optical centre to casing
   baseline_mm: 63.0
+  fps: 15.0
+  exposure: 300                # fixed (V4L2 units): the light panel is the only light
+  gain: 40
+  min_depth_mm: 450.0          # the stereo search covers this range (caps to the casing)
+  max_depth_mm: 1100.0
+  grab_timeout_s: 2.0
+  max_failures: 3              # failed grabs (USB reset and reopen between) before "camera lost"
 
 rail:
   backend: grbl
-  port: /dev/ttyACM0           # or "auto" (USB id), or /dev/capwatch-rail from the udev rules
+  port: /dev/capwatch-rail     # the udev rules' name; /dev/ttyACM0, or "auto" (by usb_id)
+  usb_id: ""                   # auto: "VID:PID[:SERIAL]", e.g. 2341:0043; empty = any Arduino/USB-serial
   baud: 115200
   first_stop_mm: 0.0
   stops: 17
@@ -26,6 +35,18 @@ rail:
   feed_mm_per_min: 3000.0
   settle_s: 0.5
   home_each_scan: true
+  axis: "Y"                    # the GRBL axis the rail's stepper is wired to
+  steps_per_mm: 80.0           # checked against $101 at start-up
+  accel_mm_per_s2: 200.0       # checked against $121; sizes the move timeouts
+  homing: true                 # $H at start-up; needs $22=1 and a switch
+  home_at_max: false           # the switch is at rail 0 (true: at travel_mm)
+  allow_unlock: false          # $X after an alarm only if homing is off and you allow it
+  write_settings: false        # true: write $101/$111/$121/$131/$22 when they differ
+  park_mm: 0.0                 # where the rail waits between scans
+  position_tolerance_mm: 0.05
+  banner_timeout_s: 3.0        # the Arduino's bootloader takes ~2 s after the port opens
+  reply_timeout_s: 2.0
+  homing_timeout_s: 60.0
 
 light:
   backend: gpio

@@ -28,6 +28,17 @@ CameraConfig parse_camera(const YamlMap& y) {
     c.depth_unit_mm = y.number("depth_unit_mm", 1e-3, 10.0, c.depth_unit_mm);
     c.height_mm = y.number("height_mm", 100.0, 5000.0, c.height_mm);
     c.baseline_mm = y.number("baseline_mm", 1.0, 1000.0, c.baseline_mm);
+    c.serial = y.string("serial", "");
+    c.fps = y.number("fps", 1.0, 120.0, c.fps);
+    c.exposure = y.integer("exposure", -1, 100000, c.exposure);
+    c.gain = y.integer("gain", -1, 100000, c.gain);
+    c.min_depth_mm = y.number("min_depth_mm", 100.0, 5000.0, c.min_depth_mm);
+    c.max_depth_mm = y.number("max_depth_mm", c.min_depth_mm + 1.0, 10000.0, c.max_depth_mm);
+    if (c.height_mm < c.min_depth_mm || c.height_mm > c.max_depth_mm)
+        y.fail("max_depth_mm", "the casing (height_mm " + std::to_string(c.height_mm) +
+                                   ") must lie inside [min_depth_mm, max_depth_mm]");
+    c.grab_timeout_s = y.number("grab_timeout_s", 0.05, 60.0, c.grab_timeout_s);
+    c.max_failures = y.integer("max_failures", 1, 100, c.max_failures);
     y.reject_unknown_keys();
     return c;
 }

@@ -112,6 +112,12 @@ int main(int argc, char** argv) {
         ->check(CLI::IsMember({"status", "home", "move", "scan"}));
     rail->add_option("MM", rc.mm, "move: target in rail mm");
 
+    app::CameraCommand cc;
+    auto* camera = cli.add_subcommand("camera", "bring-up: grab one frame from the camera (light on around it)");
+    camera->add_option("ACTION", cc.action, "grab")->required()->check(CLI::IsMember({"grab"}));
+    camera->add_option("--out", cc.out, "folder for rgb.png, depth.png and frame.yaml")->required();
+    camera->add_option("--rail-mm", cc.rail_mm, "rail position of the frame (sim, replay); default the first stop");
+
     CLI11_PARSE(cli, argc, argv);
     if (*rail && rc.action == "move" && rail->count("MM") == 0) {
         std::fprintf(stderr, "capwatch rail move: needs the target, e.g. capwatch rail move 120\n");
@@ -148,6 +154,8 @@ int main(int argc, char** argv) {
             return app::run_export(config, q);
         if (*rail)
             return app::run_rail(config, rc);
+        if (*camera)
+            return app::run_camera(config, cc);
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

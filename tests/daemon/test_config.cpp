@@ -39,7 +39,10 @@ TEST_CASE("The Jetson deployment config is valid", "[config]") {
     const Config c = load_config(std::string(CAPWATCH_SOURCE_DIR) + "/config/capwatch.yaml");
     CHECK(c.camera.backend == "zed");
     CHECK(c.rail.backend == "grbl");
-    CHECK(c.rail.port == "/dev/ttyACM0");
+    CHECK(c.rail.port == "/dev/capwatch-rail");
+    CHECK(c.rail.axis == "Y");
+    CHECK(c.rail.homing);
+    CHECK(c.camera.exposure == 300);
     CHECK(c.light.backend == "gpio");
     CHECK(c.storage.state_dir == "/var/lib/capwatch");
     CHECK(c.rail.home_each_scan);
@@ -58,6 +61,11 @@ TEST_CASE("Config errors name the file, line, key path and expectation", "[confi
     CHECK_THROWS_WITH(parse_config("bed: 5\n", "g.yaml"), Contains("bed: expected a mapping"));
     CHECK_THROWS_WITH(parse_config("light:\n  backend: gpio\n  chip: gpiochip0\n", "h.yaml"), Contains("light.line"));
     CHECK_THROWS_WITH(parse_config("rail:\n  home_each_scan: maybe\n", "i.yaml"), Contains("true or false"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  axis: A\n", "j.yaml"), Contains("rail.axis") && Contains("one of X, Y, Z"));
+    CHECK_THROWS_WITH(parse_config("rail:\n  homing: false\n  home_each_scan: true\n", "k.yaml"),
+                      Contains("rail.home_each_scan") && Contains("needs homing"));
+    CHECK_THROWS_WITH(parse_config("camera:\n  max_depth_mm: 700\n", "l.yaml"),
+                      Contains("camera.max_depth_mm") && Contains("must lie inside"));
     CHECK_THROWS_WITH(parse_config("colour: blue\n", "j.yaml"), Contains("colour: unknown key"));
 }
 

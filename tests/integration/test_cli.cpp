@@ -361,3 +361,54 @@ TEST_CASE("capwatch refuses a database that is not one and scans that run backwa
     CHECK_THAT(back.output, Contains("000002/scan.yaml") && Contains("out of order"));
     CHECK_FALSE(fs::exists(db)); // refused before anything was written
 }
+
+TEST_CASE("capwatch rail: bring-up commands on the simulated GRBL, and a target it refuses", "[cli][rail]") {
+    TempDir dir("cli");
+    const fs::path log = dir / "log.txt";
+    const fs::path cfg = dir / "fast.yaml";
+    std::ofstream(cfg) << "rail:\n  sim_speedup: 50.0\n  settle_s: 0.0\n";
+    const std::string c = " --config '" + cfg.string() + "'";
+    const Result status = run_cli("rail status" + c, log);
+    INFO(status.output);
+    CHECK(status.exit_code == 0);
+    CHECK_THAT(status.output, Contains("GRBL 1.1h") && Contains("Alarm") && Contains("capwatch rail home"));
+    const Result move = run_cli("rail move 420" + c, log);
+    CHECK(move.exit_code == 0);
+    CHECK_THAT(move.output, Contains("rail: Idle at 420.000 mm, homed"));
+    const Result scan = run_cli("rail scan" + c, log);
+    CHECK(scan.exit_code == 0);
+    CHECK_THAT(scan.output, Contains("stop 16 at 960.0 mm") && Contains("17 stops and park"));
+    const Result far = run_cli("rail move 1300" + c, log);
+    CHECK(far.exit_code == 1);
+    CHECK_THAT(far.output, Contains("outside [0, 1000.0] mm; nothing sent"));
+    CHECK(run_cli("rail move" + c, log).exit_code == 2);
+}
+
+TEST_CASE("capwatch camera grab: a frame from the sim camera and from a replayed set", "[cli][camera]") {
+    SimulatedSet s;
+    const fs::path grab = s.dir / "grab";
+    const Result sim = run_cli("camera grab --out '" + grab.string() + "' --config '" + s.config.string() + "'", s.log);
+    INFO(sim.output);
+    REQUIRE(sim.exit_code == 0);
+    CHECK_THAT(sim.output, Contains("320x180"));
+    CHECK(cv::imread((grab / "depth.png").string(), cv::IMREAD_UNCHANGED).type() == CV_16UC1);
+
+    // Replay: the camera hands out the recorded frame of the stop asked for.
+    const fs::path cfg = s.dir / "replay.yaml";
+    std::ofstream(cfg) << "camera:\n  backend: replay\n  replay_set: '" << s.set.string()
+                       << "'\n  width: 320\n  height: 180\n  fx: 173.25\n  fy: 173.25\n  cx: 159.5\n  cy: 89.5\n";
+    const fs::path replayed = s.dir / "replayed";
+    const Result rep = run_cli("camera grab --rail-mm 120 --out '" + replayed.string() + "' --config '" + cfg.string() + "'",
+                               s.log);
+    INFO(rep.output);
+    REQUIRE(rep.exit_code == 0);
+    const cv::Mat got = cv::imread((replayed / "rgb.png").string());
+    const cv::Mat recorded = cv::imread((s.set / "scans" / "000001" / "02.rgb.png").string());
+    REQUIRE(got.size() == recorded.size());
+    CHECK(cv::norm(got, recorded, cv::NORM_INF) == 0);
+    const Result none = run_cli("camera grab --rail-mm 130 --out '" + replayed.string() + "' --config '" + cfg.string() +
+                                    "'",
+                                s.log);
+    CHECK(none.exit_code == 1);
+    CHECK_THAT(none.output, Contains("no recorded frame at rail 130"));
+}

@@ -91,4 +91,13 @@ struct RailCommand {
 
 int run_rail(const Config& config, const RailCommand& command);
 
+// Bring-up: one frame from the camera, the light on around it.
+struct CameraCommand {
+    std::string action;                 // grab
+    std::filesystem::path out;          // rgb.png, depth.png (capture-format units), frame.yaml
+    std::optional<double> rail_mm;      // where the (sim, replay) camera is; default the first stop
+};
+
+int run_camera(const Config& config, const CameraCommand& command);
+
 } // namespace capwatch::app

@@ -20,6 +20,13 @@ struct CameraConfig {
     double depth_unit_mm = 0.1;
     double height_mm = 749.0;           // optical centre above the casing
     double baseline_mm = 63.0;
+    // zed:
+    std::string serial;                 // device auto: the camera's serial (empty: any ZED)
+    double fps = 15.0;
+    int exposure = -1, gain = -1;       // fixed V4L2 values (>= 0); the panel is the only light
+    double min_depth_mm = 450.0, max_depth_mm = 1100.0; // the stereo search covers this
+    double grab_timeout_s = 2.0;
+    int max_failures = 3;               // failed grabs (recovery included) before "camera lost"
 };
 
 struct RailConfig {

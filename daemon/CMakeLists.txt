@@ -13,6 +13,7 @@ add_library(capwatch_app STATIC
   src/time_text.cpp
   src/hw_commands.cpp
   src/hardware.cpp
+  src/capture.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE

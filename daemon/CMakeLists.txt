@@ -14,6 +14,7 @@ add_library(capwatch_app STATIC
   src/hw_commands.cpp
   src/hardware.cpp
   src/capture.cpp
+  src/scan_store.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE

@@ -5,6 +5,7 @@
 #include "capwatch/daemon/convert.h"
 #include "capwatch/daemon/growth.h"
 #include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/scan_store.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/time_text.h"
 #include "capwatch/storage/capture_set.h"
@@ -29,19 +30,6 @@ namespace {
 
 fs::path db_path(const Config& config, const std::optional<fs::path>& option) {
     return option ? *option : config.storage.state_dir / "growth.db";
-}
-
-// FNV-1a of the settings that change what the pipeline finds.
-std::string config_hash(const Config& c) {
-    const std::string text = c.stitch.method + "|" + std::to_string(c.stitch.mm_per_px) + "|" + c.segment.method +
-                             "|" + std::to_string(c.segment.min_dynamic_mm) + "|" +
-                             std::to_string(c.segment.min_cap_edge_mm) + "|" + std::to_string(c.segment.cap_colour_share);
-    uint64_t h = 1469598103934665603ull;
-    for (const unsigned char ch : text)
-        h = (h ^ ch) * 1099511628211ull;
-    char buf[20];
-    std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
-    return buf;
 }
 
 void progress(bool terminal, size_t done, size_t total, const std::string& line) {
@@ -89,18 +77,10 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
     pipeline::TrackConfig track_config;
     if (opt.track_method && *opt.track_method == "iou")
         track_config.method = pipeline::TrackMethod::IouHungarian;
-    pipeline::Tracker tracker(track_config, db.max_mushroom_id() + 1);
-    for (const auto& m : db.open_mushrooms()) {
-        pipeline::Track t;
-        t.id = m.id;
-        t.centre_mm = {m.x_mm, m.y_mm};
-        t.diameter_mm = m.diameter_mm;
-        tracker.restore(t);
-    }
+    pipeline::Tracker tracker = restored_tracker(db, track_config);
 
     const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);
     const pipeline::BedRegion region = to_pipeline(set.info().bed);
-    const ReadinessRule rule;
     const bool terminal = ::isatty(STDOUT_FILENO) == 1;
     auto load = [&](size_t k) {
         const auto t0 = Clock::now();
@@ -128,54 +108,12 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
         const storage::ScanInfo& info = infos[k];
         const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
         ProcessedScan p = process_scan(info, frames, camera, region, config, load_ms, &tracker);
-        storage::write_scan_export(export_root, p.exported);
-
-        storage::ScanRecord rec;
-        rec.scan_id = info.scan_id;
-        rec.started_at = info.started_at;
-        rec.finished_at = info.frames.empty() ? info.started_at : info.frames.back().captured_at;
-        rec.started_s = parse_utc(info.started_at).value_or(0.0);
-        rec.status = p.exported.warnings.empty() ? "ok" : "partial";
-        for (const auto& w : p.exported.warnings)
-            rec.reason += (rec.reason.empty() ? "" : "; ") + w;
-        rec.frames = static_cast<int>(info.frames.size());
-        nlohmann::ordered_json timing;
-        for (const auto& [name, ms] : p.exported.timing_ms)
-            timing[name] = ms;
-        rec.timing_json = timing.dump();
-        rec.pipeline_version = CAPWATCH_VERSION;
-        rec.config_hash = config_hash(config);
-        rec.export_dir = (export_root / info.scan_id).string();
-        std::vector<storage::ObservationRecord> obs;
-        std::vector<storage::MushroomState> states;
-        for (const auto& m : p.exported.mushrooms) {
-            storage::ObservationRecord o;
-            o.mushroom_id = m.id;
-            o.x_mm = m.x_mm;
-            o.y_mm = m.y_mm;
-            o.diameter_mm = m.cap_diameter_mm;
-            o.feret_mm = m.feret_mm;
-            o.height_mm = m.cap_height_mm;
-            o.area_mm2 = m.area_mm2;
-            o.flatness = m.flatness;
-            o.outline = storage::encode_outline(m.outline_radius_mm);
-            obs.push_back(o);
-            states.push_back({m.id, m.cap_diameter_mm >= rule.target_diameter_mm ? "ready" : "growing"});
-        }
-        std::vector<storage::EventRecord> events;
-        for (const auto& e : p.track.events) {
-            events.push_back({e.id, pipeline::to_string(e.kind)});
-            if (e.kind == pipeline::TrackEventKind::Harvested)
-                states.push_back({e.id, "harvested"});
-            else if (e.kind == pipeline::TrackEventKind::Lost)
-                states.push_back({e.id, "lost"});
-        }
-        db.store_scan(rec, obs, events, states);
+        const size_t caps = store_processed_scan(db, info, p, config, export_root);
         ++stored;
         char line[200];
         const storage::ScanExport& e = p.exported;
         std::snprintf(line, sizeof line, "scan %s  %3zu caps  %zu events  stitch+segment+track %.0f ms (load %.0f ms)",
-                      info.scan_id.c_str(), obs.size(), events.size(),
+                      info.scan_id.c_str(), caps, p.track.events.size(),
                       e.timing("stitch") + e.timing("segment") + e.timing("track"), load_ms);
         progress(terminal, k + 1, infos.size(), line);
         k = after;

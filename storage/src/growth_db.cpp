@@ -72,6 +72,17 @@ const char* const kMigrations[] = {
     ALTER TABLE scans ADD COLUMN caps INTEGER NOT NULL DEFAULT 0;
     UPDATE scans SET caps = (SELECT count(*) FROM observations o WHERE o.scan = scans.seq);
     )sql",
+    // v3: slots the daemon did not scan (a device off, a scan that overran),
+    // with the reason, so a gap in a history is explained.
+    R"sql(
+    CREATE TABLE gaps (
+      id        INTEGER PRIMARY KEY,
+      slot_at   TEXT NOT NULL,
+      slot_s    REAL NOT NULL,
+      reason    TEXT NOT NULL
+    );
+    CREATE INDEX gaps_by_time ON gaps(slot_s);
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
@@ -467,6 +478,29 @@ void GrowthDb::set_max_pages(long pages) {
 std::string GrowthDb::integrity() const {
     Statement s(m_handle->db, "PRAGMA integrity_check", m_file);
     return s.step() ? s.text(0) : "";
+}
+
+void GrowthDb::record_gap(const std::string& slot_at, double slot_s, const std::string& reason) {
+    Statement s(m_handle->db, "INSERT INTO gaps (slot_at, slot_s, reason) VALUES (?, ?, ?)", m_file);
+    s.bind(1, slot_at).bind(2, slot_s).bind(3, reason);
+    s.run();
+}
+
+std::vector<GapRow> GrowthDb::gaps(int last) const {
+    Statement s(m_handle->db,
+                "SELECT * FROM (SELECT slot_at, reason, id FROM gaps ORDER BY id DESC LIMIT ?) ORDER BY 3", m_file);
+    s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
+    std::vector<GapRow> out;
+    while (s.step())
+        out.push_back({s.text(0), s.text(1)});
+    return out;
+}
+
+long long GrowthDb::next_scan_number() const {
+    // Scan ids are decimal sequence numbers; the daemon goes on from the
+    // highest, whether a replay or the daemon stored it.
+    Statement s(m_handle->db, "SELECT coalesce(max(CAST(scan_id AS INTEGER)), 0) FROM scans", m_file);
+    return s.step() ? static_cast<long long>(s.integer(0)) + 1 : 1;
 }
 
 long GrowthDb::observation_count() const {

@@ -164,10 +164,12 @@ TEST_CASE("growth db: every older schema version migrates to the newest, data ke
         raw_exec(file, "PRAGMA user_version = " + std::to_string(from));
         if (from >= 1) // two scans in the version 1 shape, with 3 and 2 caps
             raw_exec(file, R"sql(
-                INSERT INTO scans VALUES (1, '000001', '2025-03-18T08:00:00Z', '2025-03-18T08:02:00Z', 1742284800,
-                                          'ok', '', 17, '{}', 'v1', 'h', '/x');
-                INSERT INTO scans VALUES (2, '000002', '2025-03-18T08:10:00Z', '2025-03-18T08:12:00Z', 1742285400,
-                                          'ok', '', 17, '{}', 'v1', 'h', '/x');
+                INSERT INTO scans (seq, scan_id, started_at, finished_at, started_s, status, reason, frames,
+                                   timing_json, pipeline_version, config_hash, export_dir)
+                VALUES (1, '000001', '2025-03-18T08:00:00Z', '2025-03-18T08:02:00Z', 1742284800,
+                        'ok', '', 17, '{}', 'v1', 'h', '/x'),
+                       (2, '000002', '2025-03-18T08:10:00Z', '2025-03-18T08:12:00Z', 1742285400,
+                        'ok', '', 17, '{}', 'v1', 'h', '/x');
                 INSERT INTO mushrooms VALUES (1, 1, 2, 'growing'), (2, 1, 2, 'growing'), (3, 1, 1, 'lost');
                 INSERT INTO observations VALUES (1, 1, 100, 200, 250, 260, 180, 490, 720, NULL),
                                                 (2, 1, 400, 200, 300, 310, 200, 700, 660, NULL),
@@ -175,6 +177,8 @@ TEST_CASE("growth db: every older schema version migrates to the newest, data ke
                                                 (1, 2, 100, 200, 262, 270, 185, 540, 706, NULL),
                                                 (2, 2, 400, 200, 311, 320, 204, 760, 656, NULL);
             )sql");
+        if (from >= 2) // a version 2 capwatch kept the count with each scan
+            raw_exec(file, "UPDATE scans SET caps = (SELECT count(*) FROM observations o WHERE o.scan = scans.seq)");
         {
             GrowthDb db = GrowthDb::open(file);
             CHECK(db.schema_version() == kGrowthDbVersion);
@@ -182,17 +186,22 @@ TEST_CASE("growth db: every older schema version migrates to the newest, data ke
             if (from >= 1) {
                 const auto scans = db.scans();
                 REQUIRE(scans.size() == 2);
-                CHECK(scans[0].mushrooms == 3); // backfilled by the step to version 2
+                CHECK(scans[0].mushrooms == 3); // backfilled by the step to version 2 (or kept since)
                 CHECK(scans[1].mushrooms == 2);
                 const auto h = db.history(1);
                 REQUIRE(h.size() == 2);
                 CHECK(h[1].diameter_mm == Approx(26.2));
                 CHECK(h[1].outline_radius_mm.empty()); // none stored before outlines were
             }
-            // And a new scan goes in on top.
+            // And a new scan goes in on top, and a gap (version 3).
+            CHECK(db.next_scan_number() == (from >= 1 ? 3 : 1));
             ScanRecord next = scan_record(3);
             db.store_scan(next, observations(3, 2), {}, {});
             CHECK(db.scans().back().mushrooms == 2);
+            db.record_gap("2025-03-18T08:30:00Z", 1742286600.0, "rail: no GRBL banner");
+            REQUIRE(db.gaps().size() == 1);
+            CHECK(db.gaps()[0].reason == "rail: no GRBL banner");
+            CHECK(db.next_scan_number() == 4);
         }
         // The migrated file opens read-only without another step.
         CHECK(GrowthDb::open(file, true).schema_version() == kGrowthDbVersion);

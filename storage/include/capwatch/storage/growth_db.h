@@ -37,7 +37,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 2;
+inline constexpr int kGrowthDbVersion = 3;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -106,6 +106,10 @@ struct ScanRow {
     std::string timing_json;
 };
 
+struct GapRow {
+    std::string slot_at, reason;
+};
+
 class GrowthDb {
 public:
     // Opens (creating and migrating when writable) the database at `file`.
@@ -133,6 +137,11 @@ public:
     std::vector<MushroomRow> open_mushrooms() const;
     int max_mushroom_id() const;
     long observation_count() const;
+    // A schedule slot that was not scanned, and why.
+    void record_gap(const std::string& slot_at, double slot_s, const std::string& reason);
+    std::vector<GapRow> gaps(int last = 0) const;  // all when 0, newest last
+    // The sequence number the next scan takes (one past the highest scan_id).
+    long long next_scan_number() const;
     // Caps the file at `pages` database pages, so a write past it fails as
     // on a full disk (SQLITE_FULL). For tests, and for a hard size limit.
     void set_max_pages(long pages);

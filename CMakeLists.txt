@@ -42,6 +42,7 @@ find_package(Threads REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(gpiod REQUIRED IMPORTED_TARGET libgpiod<2)
 pkg_check_modules(libusb REQUIRED IMPORTED_TARGET libusb-1.0)
+pkg_check_modules(libsystemd REQUIRED IMPORTED_TARGET libsystemd)
 
 # yaml-cpp 0.7 exports the target `yaml-cpp` without a namespace and without
 # include directories on some distributions; normalise it once here.

@@ -15,6 +15,9 @@ add_library(capwatch_app STATIC
   src/hardware.cpp
   src/capture.cpp
   src/scan_store.cpp
+  src/schedule.cpp
+  src/notify.cpp
+  src/scan_daemon.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE
@@ -22,7 +25,7 @@ target_compile_definitions(capwatch_app PRIVATE
   CAPWATCH_SOURCE_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 target_link_libraries(capwatch_app
   PUBLIC capwatch::pipeline capwatch::storage capwatch::drivers spdlog::spdlog
-         nlohmann_json::nlohmann_json Threads::Threads
+         nlohmann_json::nlohmann_json Threads::Threads PkgConfig::libsystemd
   PRIVATE capwatch_warnings)
 
 # config/sim.yaml is the embedded default, so `capwatch` runs from any
@@ -41,3 +44,7 @@ set_target_properties(capwatch PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BIN
 add_executable(capwatch-bench src/bench_main.cpp)
 target_link_libraries(capwatch-bench PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)
 set_target_properties(capwatch-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+add_executable(capwatchd src/capwatchd.cpp)
+target_link_libraries(capwatchd PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)
+set_target_properties(capwatchd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

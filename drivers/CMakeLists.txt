@@ -26,5 +26,5 @@ target_include_directories(capwatch_drivers PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/camera/include)
 target_link_libraries(capwatch_drivers
   PUBLIC capwatch::opencv opencv_calib3d opencv_videoio Threads::Threads
-  PRIVATE capwatch_warnings PkgConfig::gpiod PkgConfig::libusb util)
+  PRIVATE capwatch_warnings PkgConfig::gpiod PkgConfig::libusb)
 add_library(capwatch::drivers ALIAS capwatch_drivers)

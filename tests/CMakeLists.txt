@@ -23,7 +23,8 @@ function(capwatch_add_test name)
   target_link_libraries(${name} PRIVATE capwatch_catch_main capwatch_warnings ${T_LIBS})
   target_compile_definitions(${name} PRIVATE
     CAPWATCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    CAPWATCH_CLI="$<TARGET_FILE:capwatch>")
+    CAPWATCH_CLI="$<TARGET_FILE:capwatch>"
+    CAPWATCH_DAEMON="$<TARGET_FILE:capwatchd>")
   catch_discover_tests(${name} TEST_PREFIX "${name}: " TEST_SPEC ${CAPWATCH_TEST_SPEC}
                        PROPERTIES TIMEOUT 900)
 endfunction()
@@ -43,10 +44,11 @@ capwatch_add_test(test_drivers
   LIBS capwatch::drivers)
 capwatch_add_test(test_daemon
   SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp daemon/test_growth.cpp
-          daemon/test_capture.cpp
+          daemon/test_capture.cpp daemon/test_schedule.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
+          integration/test_daemon.cpp
   LIBS capwatch_app)
-add_dependencies(test_integration capwatch)
+add_dependencies(test_integration capwatch capwatchd)

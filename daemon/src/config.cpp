@@ -142,6 +142,7 @@ SimulatorConfig parse_simulator(const YamlMap& y) {
     s.scenario = y.choice("scenario", {"default", "dense"}, s.scenario);
     s.seed = y.integer("seed", 0, 2147483647, static_cast<int>(s.seed));
     s.start_h = y.number("start_h", 0.0, 10000.0, s.start_h);
+    s.bed_time_scale = y.number("bed_time_scale", 0.0, 1e6, s.bed_time_scale);
     y.reject_unknown_keys();
     return s;
 }
@@ -167,11 +168,13 @@ Config parse_config(const std::string& text, const std::string& source_name) {
     if (auto m = root.optional_map("simulator"))
         c.simulator = parse_simulator(*m);
     if (auto m = root.optional_map("schedule")) {
-        c.schedule.interval_min = m->number("interval_min", 0.1, 1440.0, c.schedule.interval_min);
+        c.schedule.interval_min = m->number("interval_min", 0.05, 1440.0, c.schedule.interval_min);
+        c.schedule.reinit_after_failures = m->integer("reinit_after_failures", 1, 1000, c.schedule.reinit_after_failures);
         m->reject_unknown_keys();
     }
     if (auto m = root.optional_map("storage")) {
         c.storage.state_dir = m->string("state_dir", c.storage.state_dir.string());
+        c.storage.min_free_mb = m->number("min_free_mb", 0.0, 1e7, c.storage.min_free_mb);
         m->reject_unknown_keys();
     }
     root.reject_unknown_keys();

@@ -8,7 +8,6 @@
 #include <chrono>
 #include <fstream>
 
-#include <pty.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -22,12 +21,9 @@ struct Pty {
     UniqueFd master;
     std::string slave_path;
     Pty() {
-        int m = -1, s = -1;
-        char name[128] = {};
-        REQUIRE(::openpty(&m, &s, name, nullptr, nullptr) == 0);
-        master.reset(m);
-        ::close(s);
-        slave_path = name;
+        PtyPair p = open_pty();
+        master = std::move(p.master);
+        slave_path = p.slave_path;
     }
 };
 

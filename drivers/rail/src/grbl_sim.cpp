@@ -16,7 +16,6 @@
 
 #include <fcntl.h>
 #include <poll.h>
-#include <pty.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -467,19 +466,11 @@ struct GrblSim::Model {
 };
 
 GrblSim::GrblSim(Options options) : m_opt(std::move(options)), m_model(std::make_unique<Model>()) {
-    int master = -1, slave = -1;
-    char name[128] = {};
-    if (::openpty(&master, &slave, name, nullptr, nullptr) != 0)
-        throw SerialError(std::string("openpty: ") + std::strerror(errno), false);
-    m_master.reset(master);
-    // Raw on both ends: no echo, no CR/LF translation, as a USB CDC line is.
-    termios tio{};
-    ::tcgetattr(slave, &tio);
-    ::cfmakeraw(&tio);
-    ::tcsetattr(slave, TCSANOW, &tio);
-    ::close(slave); // the driver opens it by path; until then the master sees a hang-up
+    PtyPair pty = open_pty(); // the driver opens the slave by path; until then the master sees a hang-up
+    const int master = pty.master.get();
+    m_master = std::move(pty.master);
+    m_slave_path = pty.slave_path;
     ::fcntl(master, F_SETFL, ::fcntl(master, F_GETFL) | O_NONBLOCK);
-    m_slave_path = name;
     m_model->opt = m_opt;
     m_model->init_settings();
     m_thread = std::thread([this] { run(); });

@@ -5,6 +5,8 @@
 #include <cstring>
 #include <utility>
 
+#include <cstdlib>
+
 #include <fcntl.h>
 #include <poll.h>
 #include <sys/file.h>
@@ -60,6 +62,27 @@ int wait_for(int fd, short events, std::chrono::milliseconds timeout, short& rev
 }
 
 } // namespace
+
+PtyPair open_pty() {
+    PtyPair p;
+    p.master.reset(::posix_openpt(O_RDWR | O_NOCTTY | O_CLOEXEC));
+    if (!p.master || ::grantpt(p.master.get()) != 0 || ::unlockpt(p.master.get()) != 0)
+        throw SerialError(std::string("cannot create a pseudo-terminal: ") + std::strerror(errno), false);
+    char name[128] = {};
+    if (::ptsname_r(p.master.get(), name, sizeof name) != 0)
+        throw SerialError(std::string("ptsname: ") + std::strerror(errno), false);
+    p.slave_path = name;
+    // Raw on the slave side, as a USB CDC line is; the setting outlives this
+    // open because the master stays open.
+    UniqueFd slave(::open(name, O_RDWR | O_NOCTTY | O_CLOEXEC));
+    if (!slave)
+        throw SerialError(p.slave_path + ": cannot open: " + std::strerror(errno), false);
+    termios tio{};
+    ::tcgetattr(slave.get(), &tio);
+    ::cfmakeraw(&tio);
+    ::tcsetattr(slave.get(), TCSANOW, &tio);
+    return p;
+}
 
 SerialPort SerialPort::open(const std::string& path, int baud) {
     const speed_t speed = speed_of(baud);

@@ -98,14 +98,17 @@ struct SimulatorConfig {
     std::string scenario = "default";
     long long seed = 1;
     double start_h = 26.0;
+    double bed_time_scale = 1.0;        // capwatchd on the simulator: bed seconds per real second
 };
 
 struct ScheduleConfig {
     double interval_min = 10.0;
+    int reinit_after_failures = 3;      // consecutive failed scans before the drivers are re-initialised
 };
 
 struct StorageConfig {
     std::filesystem::path state_dir = "capwatch-state";
+    double min_free_mb = 200.0;         // the self-test fails below this much free space in state_dir
 };
 
 struct Config {

@@ -47,6 +47,16 @@ private:
     int m_fd = -1;
 };
 
+// A new pseudo-terminal: the master end, and the slave's path, raw (no
+// echo, no line discipline), with the slave not held open. Not openpty():
+// glibc's asks the kernel for the slave with TIOCGPTPEER, which qemu's user
+// mode (the cross build's test runner) does not emulate.
+struct PtyPair {
+    UniqueFd master;
+    std::string slave_path;
+};
+PtyPair open_pty();
+
 class ByteStream {
 public:
     virtual ~ByteStream() = default;

@@ -1,0 +1,167 @@
+// capwatchd: the scan daemon. Run by systemd (Type=notify) on the Jetson,
+// or by hand on the simulator:
+//
+//   capwatchd --config FILE [--once | --cycles N] [--check-config]
+#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/notify.h"
+#include "capwatch/daemon/scan_daemon.h"
+#include "capwatch/daemon/schedule.h"
+#include "capwatch/daemon/time_text.h"
+
+#include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/sinks/systemd_sink.h>
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdlib>
+#include <thread>
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+std::atomic<bool> g_reload{false};
+
+extern "C" void on_signal(int sig) {
+    if (sig == SIGHUP)
+        g_reload = true;
+    else
+        g_stop = true;
+}
+
+void install_signals() {
+    struct sigaction sa {};
+    sa.sa_handler = on_signal;
+    sigemptyset(&sa.sa_mask);
+    for (const int sig : {SIGTERM, SIGINT, SIGHUP})
+        sigaction(sig, &sa, nullptr);
+}
+
+double wall_now() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+double steady_now() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+void setup_logging(const std::string& level) {
+    // Under systemd, straight to the journal with priorities; else stderr.
+    std::shared_ptr<spdlog::logger> logger;
+    if (std::getenv("JOURNAL_STREAM") || std::getenv("INVOCATION_ID"))
+        logger = std::make_shared<spdlog::logger>("capwatchd", std::make_shared<spdlog::sinks::systemd_sink_mt>());
+    else
+        logger = spdlog::stderr_color_mt("capwatchd");
+    logger->set_pattern(std::getenv("JOURNAL_STREAM") ? "%v" : "%Y-%m-%dT%H:%M:%S.%e %^%l%$ %v");
+    spdlog::set_default_logger(logger);
+    spdlog::set_level(spdlog::level::from_str(level));
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    using namespace capwatch;
+    CLI::App cli{"capwatchd: scans the mushroom bed on a schedule and keeps its growth database"};
+    std::optional<std::filesystem::path> config_file;
+    bool once = false, check_only = false;
+    int cycles = 0;
+    std::string log_level = "info";
+    cli.add_option("--config", config_file, "config file (default: the embedded config/sim.yaml)");
+    cli.add_flag("--once", once, "scan once, now, and exit");
+    cli.add_option("--cycles", cycles, "scan N slots on the schedule, then exit (0: run until stopped)")
+        ->check(CLI::Range(0, 100000000));
+    cli.add_flag("--check-config", check_only, "validate the config and exit");
+    cli.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+        ->check(CLI::IsMember({"trace", "debug", "info", "warn", "error"}));
+    CLI11_PARSE(cli, argc, argv);
+    setup_logging(log_level);
+    install_signals();
+
+    app::Notifier notify;
+    app::Config config;
+    try {
+        config = app::config_from_option(config_file);
+    } catch (const std::exception& e) {
+        spdlog::error("config: {}", e.what());
+        notify.status(std::string("config invalid: ") + e.what());
+        return 1;
+    }
+    if (check_only) {
+        std::printf("%s: valid (rail %s, camera %s, light %s, a scan every %.1f min)\n", config.source.c_str(),
+                    config.rail.backend.c_str(), config.camera.backend.c_str(), config.light.backend.c_str(),
+                    config.schedule.interval_min);
+        return 0;
+    }
+
+    std::unique_ptr<app::ScanDaemon> daemon;
+    try {
+        daemon = std::make_unique<app::ScanDaemon>(config, notify, g_stop);
+    } catch (const std::exception& e) {
+        spdlog::error("start-up: {}", e.what());
+        notify.status(std::string("start-up failed: ") + e.what());
+        return 1;
+    }
+    const app::SelfTestResult test = daemon->self_test();
+    for (const auto& line : test.passed)
+        spdlog::info("self-test: {}: ok", line);
+    for (const auto& line : test.failed)
+        spdlog::error("self-test: {}", line);
+    if (!test.ok) {
+        // No READY: systemd sees the start fail and restarts within its limits.
+        notify.status(test.summary());
+        return 1;
+    }
+
+    const double interval_s = config.schedule.interval_min * 60.0;
+    double next_s = once ? wall_now() : app::slot_at_or_after(wall_now(), interval_s);
+    notify.ready("ready; first scan at " + app::utc_text(next_s));
+    spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
+                 app::utc_text(next_s));
+
+    int done = 0;
+    while (!g_stop) {
+        // Wait for the slot on the monotonic clock, in short steps that feed
+        // the watchdog and notice signals and wall-clock jumps.
+        double wall0 = wall_now(), steady0 = steady_now();
+        while (!g_stop && !once) {
+            const double left = next_s - wall_now();
+            if (left <= 0)
+                break;
+            std::this_thread::sleep_for(std::chrono::duration<double>(std::min(left, 0.5)));
+            notify.watchdog();
+            const double wall1 = wall_now(), steady1 = steady_now();
+            if (app::wall_clock_jumped(wall0, steady0, wall1, steady1)) {
+                spdlog::warn("the wall clock jumped by {:.0f} s; the next slot follows the new time",
+                             (wall1 - wall0) - (steady1 - steady0));
+                next_s = app::slot_at_or_after(wall1, interval_s);
+            }
+            wall0 = wall1;
+            steady0 = steady1;
+            if (g_reload.exchange(false)) {
+                try {
+                    app::Config fresh = app::config_from_option(config_file);
+                    daemon->reconfigure(fresh);
+                    spdlog::info("config reloaded from {}", fresh.source);
+                } catch (const std::exception& e) {
+                    spdlog::error("config reload refused, the old one stays: {}", e.what());
+                }
+            }
+        }
+        if (g_stop)
+            break;
+        const app::ScanSummary s = daemon->scan(next_s);
+        (s.status == "failed" ? spdlog::error("{}", s.line()) : spdlog::info("{}", s.line()));
+        notify.status("last scan " + s.scan_id + " " + s.status + " (" + std::to_string(s.caps) + " caps)");
+        ++done;
+        if (once || (cycles > 0 && done >= cycles))
+            break;
+        const app::SlotPlan plan = app::plan_after(next_s, wall_now(), interval_s);
+        for (const double missed : plan.missed)
+            daemon->record_gap(missed, "scan " + s.scan_id + " was still running");
+        next_s = plan.next_s;
+    }
+    notify.stopping(g_stop ? "stopping on a signal" : "done");
+    spdlog::info("capwatchd stops after {} scan(s)", done);
+    return 0;
+}

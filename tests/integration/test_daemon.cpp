@@ -1,0 +1,261 @@
+// capwatchd as systemd runs it: its own process, the simulated rig, and a
+// test socket in NOTIFY_SOCKET that receives what systemd would.
+#include "capwatch/storage/growth_db.h"
+
+#include "temp_dir.h"
+
+#include <catch2/catch.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <csignal>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include <fcntl.h>
+#include <sys/socket.h>
+#include <sys/un.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+using capwatch::testing::TempDir;
+using Catch::Matchers::Contains;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr const char* kRig = R"(camera:
+  width: 320
+  height: 180
+  fx: 173.25
+  fy: 173.25
+  cx: 159.5
+  cy: 89.5
+stitch:
+  strip_px: 25
+  mm_per_px: 4.0
+rail:
+  sim_speedup: 50.0
+  settle_s: 0.0
+light:
+  warmup_s: 0.0
+simulator:
+  bed_time_scale: 200.0
+  start_h: 36.0
+)";
+
+// A datagram socket standing in for systemd's notification socket. A
+// thread reads it at once, as systemd does: a full queue would block the
+// sender.
+class NotifySocket {
+public:
+    explicit NotifySocket(const fs::path& path) : m_path(path) {
+        m_fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
+        REQUIRE(m_fd >= 0);
+        sockaddr_un a{};
+        a.sun_family = AF_UNIX;
+        REQUIRE(path.string().size() < sizeof a.sun_path);
+        std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
+        REQUIRE(::bind(m_fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
+        timeval tv{0, 100000};
+        ::setsockopt(m_fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+        m_reader = std::thread([this] {
+            char buf[4096];
+            while (!m_quit) {
+                const ssize_t n = ::recv(m_fd, buf, sizeof buf, 0);
+                if (n > 0) {
+                    const std::lock_guard lock(m_mutex);
+                    m_messages.emplace_back(buf, static_cast<size_t>(n));
+                }
+            }
+        });
+    }
+    ~NotifySocket() {
+        m_quit = true;
+        m_reader.join();
+        ::close(m_fd);
+    }
+    // Every message received so far, in order.
+    std::vector<std::string> drain() {
+        const std::lock_guard lock(m_mutex);
+        return m_messages;
+    }
+    // Waits until a message containing `text` came, or `timeout` passed.
+    bool wait_for(const std::string& text, std::chrono::seconds timeout) {
+        const auto end = std::chrono::steady_clock::now() + timeout;
+        while (std::chrono::steady_clock::now() < end) {
+            for (const auto& m : drain())
+                if (m.find(text) != std::string::npos)
+                    return true;
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        }
+        return false;
+    }
+    const fs::path& path() const { return m_path; }
+
+private:
+    fs::path m_path;
+    int m_fd = -1;
+    std::atomic<bool> m_quit{false};
+    std::mutex m_mutex;
+    std::vector<std::string> m_messages;
+    std::thread m_reader;
+};
+
+struct Daemon {
+    pid_t pid = -1;
+    Daemon(const std::vector<std::string>& args, const fs::path& notify, const fs::path& log, bool watchdog) {
+        pid = ::fork();
+        REQUIRE(pid >= 0);
+        if (pid == 0) {
+            ::setenv("NOTIFY_SOCKET", notify.c_str(), 1);
+            if (watchdog)
+                ::setenv("WATCHDOG_USEC", "1000000", 1);
+            const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+            ::dup2(fd, 1);
+            ::dup2(fd, 2);
+            std::vector<char*> argv;
+            std::string exe = CAPWATCH_DAEMON;
+            argv.push_back(exe.data());
+            std::vector<std::string> copy = args;
+            for (auto& a : copy)
+                argv.push_back(a.data());
+            argv.push_back(nullptr);
+            ::execv(exe.c_str(), argv.data());
+            ::_exit(127);
+        }
+    }
+    // The exit code, or -1 if it did not exit within `timeout`.
+    int wait(std::chrono::seconds timeout) {
+        const auto end = std::chrono::steady_clock::now() + timeout;
+        while (std::chrono::steady_clock::now() < end) {
+            int status = 0;
+            if (::waitpid(pid, &status, WNOHANG) == pid) {
+                pid = -1;
+                return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+            }
+            std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        }
+        return -1;
+    }
+    ~Daemon() {
+        if (pid > 0) {
+            ::kill(pid, SIGKILL);
+            ::waitpid(pid, nullptr, 0);
+        }
+    }
+};
+
+std::string read_file(const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream s;
+    s << in.rdbuf();
+    return s.str();
+}
+
+size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
+    return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
+                                             [&](const std::string& m) { return m.find(text) != std::string::npos; }));
+}
+
+} // namespace
+
+TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per scan", "[cli][daemon]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 0.05\nstorage:\n  state_dir: '" << (dir / "state").string()
+                       << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", true);
+    const int rc = d.wait(std::chrono::seconds(60));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    REQUIRE(rc == 0);
+    std::this_thread::sleep_for(std::chrono::milliseconds(200)); // the last datagrams
+    const std::vector<std::string> m = sock.drain();
+    REQUIRE(count_containing(m, "READY=1") == 1);
+    // READY comes after the self-test and before the first scan's STATUS.
+    const auto ready = std::find_if(m.begin(), m.end(), [](const std::string& s) { return s.find("READY=1") != std::string::npos; });
+    const auto first_scan = std::find_if(m.begin(), m.end(), [](const std::string& s) { return s.find("last scan 000001") != std::string::npos; });
+    REQUIRE(first_scan != m.end());
+    CHECK(ready < first_scan);
+    CHECK(count_containing(m, "last scan 000002") == 1);
+    // Two scans 3 s apart with a 1 s watchdog: pinged at least every 0.5-1 s.
+    CHECK(count_containing(m, "WATCHDOG=1") >= 4);
+    CHECK(count_containing(m, "STOPPING=1") == 1);
+    CHECK_THAT(log, Contains("self-test: rail") && Contains("scan 000002"));
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    const auto scans = db.scans();
+    REQUIRE(scans.size() == 2);
+    CHECK(scans[1].mushrooms > 100);
+    CHECK(fs::is_regular_file(dir / "state" / "exports" / "000002" / "scan.json"));
+}
+
+TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and never says READY", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    std::ofstream(cfg) << "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\nstorage:\n  state_dir: '"
+                       << (dir / "state").string() << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
+    const int rc = d.wait(std::chrono::seconds(30));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    CHECK(rc == 1);
+    CHECK_THAT(log, Contains("self-test: rail") && Contains("/dev/ttyCAPWATCH-none"));
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    const std::vector<std::string> m = sock.drain();
+    CHECK(count_containing(m, "READY=1") == 0);
+    CHECK(count_containing(m, "STATUS=self-test failed") == 1);
+}
+
+TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop timeout", "[cli][daemon]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 60\nstorage:\n  state_dir: '" << (dir / "state").string()
+                       << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
+    REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
+    ::kill(d.pid, SIGTERM);
+    const auto t0 = std::chrono::steady_clock::now();
+    CHECK(d.wait(std::chrono::seconds(10)) == 0);
+    CHECK(std::chrono::steady_clock::now() - t0 < std::chrono::seconds(3));
+    CHECK(sock.wait_for("STOPPING=1", std::chrono::seconds(1)));
+}
+
+TEST_CASE("capwatchd: a scan that overruns its slot leaves gaps, not a burst of scans", "[cli][daemon]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    // 17 stops with 0.25 s settle take over 4 s; slots are 3 s apart.
+    std::string rig = kRig;
+    rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
+    std::ofstream(cfg) << rig << "schedule:\n  interval_min: 0.05\nstorage:\n  state_dir: '" << (dir / "state").string()
+                       << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", false);
+    const int rc = d.wait(std::chrono::seconds(60));
+    INFO(read_file(dir / "log.txt"));
+    REQUIRE(rc == 0);
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    CHECK(db.scans().size() == 2);
+    const auto gaps = db.gaps();
+    REQUIRE(gaps.size() >= 1);
+    CHECK_THAT(gaps[0].reason, Contains("scan 000001 was still running"));
+}
+
+TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path good = dir / "good.yaml", bad = dir / "bad.yaml";
+    std::ofstream(good) << kRig;
+    std::ofstream(bad) << "rail:\n  spacing_mm: sixty\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon ok({"--config", good.string(), "--check-config"}, sock.path(), dir / "ok.txt", false);
+    CHECK(ok.wait(std::chrono::seconds(10)) == 0);
+    CHECK_THAT(read_file(dir / "ok.txt"), Contains("valid"));
+    Daemon no({"--config", bad.string(), "--check-config"}, sock.path(), dir / "bad.txt", false);
+    CHECK(no.wait(std::chrono::seconds(10)) == 1);
+    CHECK_THAT(read_file(dir / "bad.txt"), Contains("bad.yaml:2") && Contains("rail.spacing_mm"));
+}

@@ -1,6 +1,6 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
-#   make demo    simulate a few scans, stitch, segment, score and track them
+#   make demo    simulate a few scans, stitch, segment, score and track them; run capwatchd on the simulator
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -42,12 +42,17 @@ demo: build
 	@$(BUILD)/capwatch replay $(DEMO)/capture --db $(DEMO)/growth.db --export $(DEMO)/tracked
 	@$(BUILD)/capwatch mushrooms --db $(DEMO)/growth.db --state ready | head -6
 	@echo
+	@echo "== running the daemon, capwatchd, on the simulated rig: 3 scans, one per 12 s slot"
+	@$(BUILD)/capwatchd --config config/demo.yaml --cycles 3
+	@$(BUILD)/capwatch scans --db $(DEMO)/state/growth.db
+	@echo
 	@echo "== done. Look at:"
 	@echo "   $(DEMO)/capture/scans/000001/08.rgb.png   a camera frame (and 08.depth.png, 0.1 mm units)"
 	@echo "   $(DEMO)/exports/000001/overlay.jpg        every cap found, outlined, with its id"
 	@echo "   $(DEMO)/exports/000001/scan.json          each cap's position, size, height, flatness"
 	@echo "   $(DEMO)/mosaic/000001/mosaic.depth.png    the bed's heights seen straight from above"
 	@echo "   build/capwatch history ID --db $(DEMO)/growth.db   one mushroom's growth, scan by scan"
+	@echo "   $(DEMO)/state/                              the daemon's database and exports"
 
 test: build
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure

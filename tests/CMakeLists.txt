@@ -52,3 +52,11 @@ capwatch_add_test(test_integration
           integration/test_daemon.cpp
   LIBS capwatch_app)
 add_dependencies(test_integration capwatch capwatchd)
+
+# The systemd unit, checked by systemd itself (CI runs no systemd as PID 1;
+# systemd-analyze verify needs none).
+if(NOT CMAKE_CROSSCOMPILING)
+  add_test(NAME "systemd: capwatchd.service verifies"
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/verify-unit.sh
+                   ${PROJECT_SOURCE_DIR}/systemd/capwatchd.service $<TARGET_FILE:capwatchd>)
+endif()

@@ -9,6 +9,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 
@@ -144,7 +145,7 @@ ScanSummary ScanDaemon::scan(double slot_s) {
     sum.scan_id = storage::scan_id_of(seq);
     storage::ScanInfo info;
     info.scan_id = sum.scan_id;
-    info.started_at = utc_text(wall_now());
+    info.started_at = utc_text(std::floor(wall_now())); // whole seconds: the slot, as people read it
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
                      m_config.simulator.start_h +

@@ -18,6 +18,7 @@ add_library(capwatch_drivers STATIC
   camera/src/zed_camera.cpp
 )
 target_include_directories(capwatch_drivers PUBLIC
+  ${CMAKE_CURRENT_SOURCE_DIR}/common/include
   ${CMAKE_CURRENT_SOURCE_DIR}/sim/include
   ${CMAKE_CURRENT_SOURCE_DIR}/serial/include
   ${CMAKE_CURRENT_SOURCE_DIR}/rail/include

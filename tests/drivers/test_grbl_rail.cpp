@@ -303,7 +303,7 @@ TEST_CASE("grbl rail: the configured settings are written when asked", "[rail][p
     CHECK(rig.rail.warnings().empty());
 }
 
-TEST_CASE("grbl rail: a second driver is refused while one holds the line; reopening works", "[rail][pty]") {
+TEST_CASE("grbl rail: a second driver is refused while one holds the line, and reopening works", "[rail][pty]") {
     GrblSim sim(sim_options());
     const RailOptions o = rail_options(sim);
     {

@@ -1,6 +1,7 @@
 // The `capwatch` binary run as a user runs it, in its own process, on a
 // small simulated camera (a quarter of the ZED's resolution, same field of
 // view) so each case takes about a second.
+#include "small_rig.h"
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
@@ -12,6 +13,7 @@
 #include <fstream>
 #include <sstream>
 
+using capwatch::testing::kSmallCamera;
 using capwatch::testing::TempDir;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
@@ -32,17 +34,6 @@ Result run_cli(const std::string& args, const fs::path& log) {
     return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, text.str()};
 }
 
-constexpr const char* kSmallCamera = R"(camera:
-  width: 320
-  height: 180
-  fx: 173.25
-  fy: 173.25
-  cx: 159.5
-  cy: 89.5
-stitch:
-  strip_px: 25
-  mm_per_px: 4.0
-)";
 
 struct SimulatedSet {
     TempDir dir{"cli"};
@@ -269,7 +260,7 @@ TEST_CASE("capwatch eval refuses exports it cannot score, naming the file", "[cl
     CHECK_THAT(bad.output, Contains("000001/scan.json") && Contains("scan_id: expected a string"));
 }
 
-TEST_CASE("capwatch replay fills the growth database once; mushrooms, history and scans read it", "[cli]") {
+TEST_CASE("capwatch replay fills the growth database once, and mushrooms, history and scans read it", "[cli]") {
     SimulatedSet s;
     const std::string cfg = "--config '" + s.config.string() + "' ";
     const fs::path db = s.dir / "growth.db";

@@ -2,6 +2,7 @@
 // test socket in NOTIFY_SOCKET that receives what systemd would.
 #include "capwatch/storage/growth_db.h"
 
+#include "small_rig.h"
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
@@ -26,17 +27,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr const char* kRig = R"(camera:
-  width: 320
-  height: 180
-  fx: 173.25
-  fy: 173.25
-  cx: 159.5
-  cy: 89.5
-stitch:
-  strip_px: 25
-  mm_per_px: 4.0
-rail:
+// The small camera, a fast simulated GRBL and a bed that grows 200x.
+const std::string kRig = std::string(capwatch::testing::kSmallCamera) + R"(rail:
   sim_speedup: 50.0
   settle_s: 0.0
 light:

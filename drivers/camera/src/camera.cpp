@@ -1,5 +1,7 @@
 #include "capwatch/drivers/camera.h"
 
+#include "capwatch/drivers/backends.h"
+
 #include "capwatch/drivers/zed_camera.h"
 #include "capwatch/sim/bed_model.h"
 #include "capwatch/sim/noise.h"
@@ -123,13 +125,7 @@ std::unique_ptr<Camera> make_camera(const std::string& backend, const CameraOpti
     for (const auto& [name, factory] : kBackends)
         if (backend == name)
             return factory(options);
-    std::string known;
-    for (const std::string& n : camera_backends()) {
-        if (!known.empty())
-            known += ", ";
-        known += n;
-    }
-    throw std::invalid_argument("unknown camera backend '" + backend + "' (known: " + known + ")");
+    unknown_backend("camera", backend, camera_backends());
 }
 
 } // namespace capwatch::drivers

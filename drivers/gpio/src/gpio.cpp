@@ -1,5 +1,7 @@
 #include "capwatch/drivers/gpio.h"
 
+#include "capwatch/drivers/backends.h"
+
 #include <gpiod.h>
 
 #include <cerrno>
@@ -134,13 +136,7 @@ std::unique_ptr<Light> make_light(const std::string& backend, const LightOptions
         }
         return std::make_unique<GpioLight>(provider->request_output(options.line));
     }
-    std::string known;
-    for (const std::string& n : light_backends()) {
-        if (!known.empty())
-            known += ", ";
-        known += n;
-    }
-    throw std::invalid_argument("unknown light backend '" + backend + "' (known: " + known + ")");
+    unknown_backend("light", backend, light_backends());
 }
 
 LightsOn::LightsOn(Light& light, double warmup_s) : m_light(light) {

@@ -138,9 +138,8 @@ struct GrblSim::Model {
         }
     }
 
-    // A power-up (the DTR reset on open): position lost, locked when homing is on.
-    void boot() {
-        state = SimState::Idle;
+    // What a reset of any kind drops: motion, the planner, pending replies.
+    void drop_motion() {
         move.reset();
         queued.clear();
         queued_feed.clear();
@@ -148,6 +147,12 @@ struct GrblSim::Model {
         held_lines.clear();
         rx.clear();
         critical = false;
+    }
+
+    // A power-up (the DTR reset on open): position lost, locked when homing is on.
+    void boot() {
+        state = SimState::Idle;
+        drop_motion();
         std::fill(std::begin(pos), std::end(pos), 0.0);
         locked = settings[22] != 0;
         if (locked)
@@ -171,13 +176,7 @@ struct GrblSim::Model {
         }
         if (critical)
             locked = true;
-        critical = false;
-        move.reset();
-        queued.clear();
-        queued_feed.clear();
-        pending_dwell_oks = 0;
-        held_lines.clear();
-        rx.clear();
+        drop_motion();
         mute = false;
         state = locked ? SimState::Alarm : SimState::Idle;
         banner();

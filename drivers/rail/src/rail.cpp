@@ -1,3 +1,4 @@
+#include "capwatch/drivers/backends.h"
 #include "capwatch/drivers/grbl_rail.h"
 #include "capwatch/drivers/grbl_sim.h"
 #include "capwatch/drivers/rail.h"
@@ -82,13 +83,7 @@ std::unique_ptr<Rail> make_rail(const std::string& backend, const RailOptions& o
     for (const auto& [name, factory] : kBackends)
         if (backend == name)
             return factory(options, std::move(log));
-    std::string known;
-    for (const std::string& n : rail_backends()) {
-        if (!known.empty())
-            known += ", ";
-        known += n;
-    }
-    throw std::invalid_argument("unknown rail backend '" + backend + "' (known: " + known + ")");
+    unknown_backend("rail", backend, rail_backends());
 }
 
 } // namespace capwatch::drivers

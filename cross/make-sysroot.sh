@@ -21,6 +21,11 @@ root=$(cd "$here/.." && pwd)
 # links that libblas3/liblapack3's postinst would make (OpenCV links them).
 fix_tree() {
     local tree=$1
+    # mmdebstrap leaves device nodes in dev/. qemu-user (-L sysroot) opens
+    # those before the host's, and the tree's ptmx belongs to no devpts
+    # instance here (ENODEV): a sysroot needs no devices, so drop them.
+    rm -rf "${tree:?}/dev"
+    mkdir -p "$tree/dev"
     find "$tree" -type l -lname '/*' -print0 | while IFS= read -r -d '' link; do
         target=$(readlink "$link")
         rel=$(realpath -m --relative-to="$(dirname "$link")" "$tree$target")

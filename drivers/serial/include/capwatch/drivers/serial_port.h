@@ -48,9 +48,8 @@ private:
 };
 
 // A new pseudo-terminal: the master end, and the slave's path, raw (no
-// echo, no line discipline), with the slave not held open. Not openpty():
-// glibc's asks the kernel for the slave with TIOCGPTPEER, which qemu's user
-// mode (the cross build's test runner) does not emulate.
+// echo, no line discipline), with the slave not held open, so the master
+// sees a hang-up until someone opens the slave (a DTR reset, to GRBL's sim).
 struct PtyPair {
     UniqueFd master;
     std::string slave_path;

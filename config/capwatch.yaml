@@ -55,6 +55,14 @@ light:
   active_low: false
   warmup_s: 1.0
 
+# Switches that abort a scan while asserted (the scan is stored as failed,
+# the rail stopped, the lights off):
+# switches:
+#   - name: door
+#     chip: gpiochip0
+#     line: "PQ.06"
+#     active_low: true         # a closed door pulls the line low
+
 bed:
   x_min_mm: -290.0
   x_max_mm: 290.0

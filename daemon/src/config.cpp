@@ -95,6 +95,16 @@ LightConfig parse_light(const YamlMap& y) {
     return l;
 }
 
+SwitchConfig parse_switch(const YamlMap& y) {
+    SwitchConfig w;
+    w.name = y.string("name");
+    w.chip = y.string("chip");
+    w.line = y.string("line");
+    w.active_low = y.boolean("active_low", w.active_low);
+    y.reject_unknown_keys();
+    return w;
+}
+
 BedConfig parse_bed(const YamlMap& y) {
     BedConfig b;
     b.x_min_mm = y.number("x_min_mm", -kBig, kBig, b.x_min_mm);
@@ -159,6 +169,9 @@ Config parse_config(const std::string& text, const std::string& source_name) {
         c.rail = parse_rail(*m);
     if (auto m = root.optional_map("light"))
         c.light = parse_light(*m);
+    if (root.has("switches"))
+        for (const YamlMap& m : root.list_of_maps("switches"))
+            c.switches.push_back(parse_switch(m));
     if (auto m = root.optional_map("bed"))
         c.bed = parse_bed(*m);
     if (auto m = root.optional_map("stitch"))

@@ -75,6 +75,18 @@ Hardware::Hardware(const Config& config, drivers::RailLog rail_log) : m_world(st
     }
     m_camera = drivers::make_camera(config.camera.backend, camera);
     m_light = drivers::make_light(config.light.backend, to_drivers(config.light));
+    // Requested now, so a missing chip or line stops the start with both named.
+    if (!config.switches.empty())
+        m_gpio = drivers::libgpiod_provider();
+    for (const SwitchConfig& s : config.switches)
+        m_switches.emplace_back(s.name, drivers::SwitchInput(*m_gpio, {s.chip, s.line, s.active_low, "capwatch"}));
+}
+
+std::string Hardware::asserted_switch() {
+    for (auto& [name, input] : m_switches)
+        if (input.asserted())
+            return name + " (" + input.describe() + ")";
+    return {};
 }
 
 Hardware::~Hardware() = default;

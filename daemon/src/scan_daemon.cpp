@@ -152,7 +152,13 @@ ScanSummary ScanDaemon::scan(double slot_s) {
                          (slot_s - m_first_slot_s) * m_config.simulator.bed_time_scale / 3600.0);
 
     CaptureHooks hooks;
-    hooks.abort_reason = [this]() -> std::string { return m_stop ? "the daemon is stopping" : ""; };
+    hooks.abort_reason = [this]() -> std::string {
+        if (m_stop)
+            return "the daemon is stopping";
+        if (std::string s = m_hw->asserted_switch(); !s.empty())
+            return s + " is asserted";
+        return {};
+    };
     hooks.progress = [this](const std::string&) { m_notify.watchdog(); };
     CaptureOutcome cap;
     {

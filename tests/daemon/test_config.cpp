@@ -62,6 +62,12 @@ TEST_CASE("Config errors name the file, line, key path and expectation", "[confi
     CHECK_THROWS_WITH(parse_config("light:\n  backend: gpio\n  chip: gpiochip0\n", "h.yaml"), Contains("light.line"));
     CHECK_THROWS_WITH(parse_config("rail:\n  home_each_scan: maybe\n", "i.yaml"), Contains("true or false"));
     CHECK_THROWS_WITH(parse_config("rail:\n  axis: A\n", "j.yaml"), Contains("rail.axis") && Contains("one of X, Y, Z"));
+    CHECK_THROWS_WITH(parse_config("switches:\n  - name: door\n    chip: gpiochip0\n", "m.yaml"),
+                      Contains("switches[0].line") && Contains("missing"));
+    const Config sw = parse_config("switches:\n  - name: door\n    chip: gpiochip0\n    line: '12'\n    active_low: true\n", "n.yaml");
+    REQUIRE(sw.switches.size() == 1);
+    CHECK(sw.switches[0].name == "door");
+    CHECK(sw.switches[0].active_low);
     CHECK_THROWS_WITH(parse_config("rail:\n  homing: false\n  home_each_scan: true\n", "k.yaml"),
                       Contains("rail.home_each_scan") && Contains("needs homing"));
     CHECK_THROWS_WITH(parse_config("camera:\n  max_depth_mm: 700\n", "l.yaml"),

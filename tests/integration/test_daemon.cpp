@@ -251,3 +251,17 @@ TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][d
     CHECK(no.wait(std::chrono::seconds(10)) == 1);
     CHECK_THAT(read_file(dir / "bad.txt"), Contains("bad.yaml:2") && Contains("rail.spacing_mm"));
 }
+
+TEST_CASE("capwatchd: a door switch on a GPIO chip that is not there stops the start, both named", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    std::ofstream(cfg) << kRig << "switches:\n  - name: door\n    chip: gpiochip-capwatch-none\n    line: '12'\n"
+                       << "storage:\n  state_dir: '" << (dir / "state").string() << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
+    CHECK(d.wait(std::chrono::seconds(20)) == 1);
+    const std::string log = read_file(dir / "log.txt");
+    CHECK_THAT(log, Contains("start-up") && Contains("gpiochip-capwatch-none") && Contains("line '12'"));
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    CHECK(count_containing(sock.drain(), "READY=1") == 0);
+}

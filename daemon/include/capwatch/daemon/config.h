@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace capwatch::app {
 
@@ -66,6 +67,13 @@ struct LightConfig {
     double warmup_s = 1.0;
 };
 
+// A switch input that aborts a scan while asserted: a door, an e-stop.
+struct SwitchConfig {
+    std::string name;                   // said in the scan's failure reason
+    std::string chip, line;             // as for the light
+    bool active_low = false;            // asserted when the line reads low
+};
+
 struct BedConfig {
     double x_min_mm = -290.0, x_max_mm = 290.0, y_min_mm = -150.0, y_max_mm = 1050.0;
 };
@@ -116,6 +124,7 @@ struct Config {
     CameraConfig camera;
     RailConfig rail;
     LightConfig light;
+    std::vector<SwitchConfig> switches;
     BedConfig bed;
     StitchSettings stitch;
     SegmentSettings segment;

@@ -9,6 +9,9 @@
 #include "capwatch/drivers/rail.h"
 
 #include <memory>
+#include <string>
+#include <utility>
+#include <vector>
 
 namespace capwatch::app {
 
@@ -26,6 +29,9 @@ public:
     drivers::Camera& camera() { return *m_camera; }
     drivers::Light& light() { return *m_light; }
 
+    // The first asserted switch ("door open (gpiochip0 line 12)"), or empty.
+    std::string asserted_switch();
+
     // The simulated bed's scan number and time move on once per scan.
     void begin_scan(int scan_index, double bed_time_h);
 
@@ -35,6 +41,8 @@ private:
     std::unique_ptr<drivers::Rail> m_rail;
     std::unique_ptr<drivers::Camera> m_camera;
     std::unique_ptr<drivers::Light> m_light;
+    std::unique_ptr<drivers::GpioProvider> m_gpio;
+    std::vector<std::pair<std::string, drivers::SwitchInput>> m_switches;
 };
 
 drivers::CameraOptions to_drivers(const CameraConfig& camera);

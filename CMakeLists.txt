@@ -71,3 +71,42 @@ if(CAPWATCH_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# --- installation and the .deb -------------------------------------------------
+# `cmake --install build` (prefix /usr) and `cpack` put the binaries, the
+# unit, the udev rules, sysusers/tmpfiles entries and the example config
+# where a Debian system expects them; a Jetson installs with
+# `apt install ./capwatch_*.deb`.
+include(GNUInstallDirs)
+install(TARGETS capwatch capwatchd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES systemd/capwatchd.service DESTINATION lib/systemd/system)
+install(FILES systemd/99-capwatch.rules DESTINATION lib/udev/rules.d)
+install(FILES systemd/capwatch.sysusers DESTINATION lib/sysusers.d RENAME capwatch.conf)
+install(FILES systemd/capwatch.tmpfiles DESTINATION lib/tmpfiles.d RENAME capwatch.conf)
+# /etc whatever the prefix: the unit reads /etc/capwatch/capwatch.yaml.
+install(FILES config/capwatch.yaml DESTINATION /etc/capwatch)
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+
+set(CPACK_GENERATOR DEB)
+set(CPACK_PACKAGE_NAME capwatch)
+set(CPACK_PACKAGE_CONTACT "capwatch maintainers <capwatch@localhost>")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "watches a bed of button mushrooms grow: rail, ZED Mini, growth database")
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SECTION science)
+# The config is the grower's once installed (conffiles): an upgrade keeps it.
+set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/cross/deb/postinst ${PROJECT_SOURCE_DIR}/cross/deb/conffiles)
+set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
+if(CMAKE_CROSSCOMPILING)
+  set(CPACK_DEBIAN_PACKAGE_ARCHITECTURE arm64)
+endif()
+# The shared libraries' packages, as dpkg-shlibdeps finds them (the host's
+# dpkg database knows the native ones; the arm64 list is written out).
+if(NOT CMAKE_CROSSCOMPILING)
+  set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+else()
+  # Debian 12 arm64, what the cross build's sysroot holds (JetPack's Ubuntu
+  # 22.04 names its OpenCV and spdlog packages differently: build there).
+  set(CPACK_DEBIAN_PACKAGE_DEPENDS "libc6 (>= 2.35), libstdc++6 (>= 11), libgcc-s1, libfmt9, libspdlog1.10-fmt9, libopencv-calib3d406, libopencv-videoio406, libopencv-imgcodecs406, libopencv-imgproc406, libopencv-core406, libyaml-cpp0.7, libsqlite3-0, libgpiod2, libusb-1.0-0, libsystemd0")
+endif()
+include(CPack)

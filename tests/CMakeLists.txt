@@ -67,4 +67,6 @@ if(NOT CMAKE_CROSSCOMPILING)
   add_test(NAME "systemd: capwatchd.service verifies"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/verify-unit.sh
                    ${PROJECT_SOURCE_DIR}/systemd/capwatchd.service $<TARGET_FILE:capwatchd>)
+  add_test(NAME "package: cmake --install and the .deb"
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/package.sh ${PROJECT_BINARY_DIR})
 endif()

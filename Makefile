@@ -69,6 +69,8 @@ cross: cross-deps
 	  -DCMAKE_TOOLCHAIN_FILE=$(CURDIR)/cross/aarch64-linux-gnu.cmake -DCAPWATCH_SYSROOT=$(SYSROOT) > /dev/null
 	@cmake --build $(CROSS) -j $(JOBS)
 	@file $(CROSS)/capwatch
+	@cd $(CROSS) && cpack -G DEB > /dev/null && for deb in capwatch_*_arm64.deb; do \
+	  echo "$$deb: $$(dpkg-deb -f $$deb Architecture), $$(dpkg-deb -c $$deb | wc -l) entries"; done
 
 cross-test: cross
 	@cd $(CROSS) && ctest -j $(JOBS) --output-on-failure --timeout 900

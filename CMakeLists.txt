@@ -43,6 +43,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(gpiod REQUIRED IMPORTED_TARGET libgpiod<2)
 pkg_check_modules(libusb REQUIRED IMPORTED_TARGET libusb-1.0)
 pkg_check_modules(libsystemd REQUIRED IMPORTED_TARGET libsystemd)
+pkg_check_modules(httplib REQUIRED IMPORTED_TARGET cpp-httplib)
 
 # yaml-cpp 0.7 exports the target `yaml-cpp` without a namespace and without
 # include directories on some distributions; normalise it once here.

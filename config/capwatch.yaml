@@ -98,3 +98,10 @@ schedule:
 
 storage:
   state_dir: /var/lib/capwatch
+
+api:
+  enabled: true
+  bind: 127.0.0.1              # another address (a picking robot on the LAN) needs a token
+  port: 8080
+  token: ""                    # "Authorization: Bearer <token>"; required off loopback
+  requests_per_s: 20.0

@@ -18,6 +18,8 @@ add_library(capwatch_app STATIC
   src/schedule.cpp
   src/notify.cpp
   src/scan_daemon.cpp
+  src/views.cpp
+  src/http_api.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE
@@ -25,7 +27,7 @@ target_compile_definitions(capwatch_app PRIVATE
   CAPWATCH_SOURCE_CONFIG_DIR="${PROJECT_SOURCE_DIR}/config")
 target_link_libraries(capwatch_app
   PUBLIC capwatch::pipeline capwatch::storage capwatch::drivers spdlog::spdlog
-         nlohmann_json::nlohmann_json Threads::Threads PkgConfig::libsystemd
+         nlohmann_json::nlohmann_json Threads::Threads PkgConfig::libsystemd PkgConfig::httplib
   PRIVATE capwatch_warnings)
 
 # config/sim.yaml is the embedded default, so `capwatch` runs from any

@@ -3,6 +3,7 @@
 //
 //   capwatchd --config FILE [--once | --cycles N] [--check-config]
 #include "capwatch/daemon/config.h"
+#include "capwatch/daemon/http_api.h"
 #include "capwatch/daemon/notify.h"
 #include "capwatch/daemon/scan_daemon.h"
 #include "capwatch/daemon/schedule.h"
@@ -16,8 +17,11 @@
 #include <atomic>
 #include <chrono>
 #include <csignal>
+#include <mutex>
 #include <cstdlib>
 #include <thread>
+
+#include <sys/statvfs.h>
 
 namespace {
 
@@ -45,6 +49,31 @@ double wall_now() {
 double steady_now() {
     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
+
+double free_bytes(const std::filesystem::path& dir) {
+    struct statvfs st {};
+    if (::statvfs(dir.c_str(), &st) != 0)
+        return -1;
+    return static_cast<double>(st.f_bavail) * static_cast<double>(st.f_frsize);
+}
+
+// What /api/v1/status shows: written by the scan loop, read by the HTTP
+// thread, copied under a lock.
+class StatusBoard {
+public:
+    void set(const std::string& key, nlohmann::ordered_json value) {
+        const std::lock_guard lock(m_mutex);
+        m_status[key] = std::move(value);
+    }
+    nlohmann::ordered_json get() const {
+        const std::lock_guard lock(m_mutex);
+        return m_status;
+    }
+
+private:
+    mutable std::mutex m_mutex;
+    nlohmann::ordered_json m_status = nlohmann::ordered_json::object();
+};
 
 void setup_logging(const std::string& level) {
     // Under systemd, straight to the journal with priorities; else stderr.
@@ -102,7 +131,34 @@ int main(int argc, char** argv) {
         notify.status(std::string("start-up failed: ") + e.what());
         return 1;
     }
+    StatusBoard board;
+    std::unique_ptr<app::ApiServer> api;
+    if (config.api.enabled) {
+        app::ApiOptions a;
+        a.bind = config.api.bind;
+        a.port = config.api.port;
+        a.token = config.api.token;
+        a.requests_per_s = config.api.requests_per_s;
+        a.db_file = config.storage.state_dir / "growth.db";
+        a.export_root = config.storage.state_dir / "exports";
+        const std::filesystem::path state_dir = config.storage.state_dir;
+        a.status = [&board, state_dir] {
+            nlohmann::ordered_json s = board.get();
+            s["disk_free_bytes"] = free_bytes(state_dir);
+            return s;
+        };
+        api = std::make_unique<app::ApiServer>(a);
+        try {
+            api->start();
+        } catch (const std::exception& e) {
+            spdlog::error("start-up: {}", e.what());
+            notify.status(std::string("start-up failed: ") + e.what());
+            return 1;
+        }
+        spdlog::info("api: http://{}:{}/api/v1/status", config.api.bind, api->port());
+    }
     const app::SelfTestResult test = daemon->self_test();
+    board.set("self_test", {{"ok", test.ok}, {"passed", test.passed}, {"failed", test.failed}});
     for (const auto& line : test.passed)
         spdlog::info("self-test: {}: ok", line);
     for (const auto& line : test.failed)
@@ -116,6 +172,8 @@ int main(int argc, char** argv) {
     const double interval_s = config.schedule.interval_min * 60.0;
     double next_s = once ? wall_now() : app::slot_at_or_after(wall_now(), interval_s);
     notify.ready("ready; first scan at " + app::utc_text(next_s));
+    board.set("next_scan_at", app::utc_text(next_s));
+    board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
     spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
                  app::utc_text(next_s));
 
@@ -153,6 +211,7 @@ int main(int argc, char** argv) {
         const app::ScanSummary s = daemon->scan(next_s);
         (s.status == "failed" ? spdlog::error("{}", s.line()) : spdlog::info("{}", s.line()));
         notify.status("last scan " + s.scan_id + " " + s.status + " (" + std::to_string(s.caps) + " caps)");
+        board.set("last_scan_summary", s.line());
         ++done;
         if (once || (cycles > 0 && done >= cycles))
             break;
@@ -160,6 +219,7 @@ int main(int argc, char** argv) {
         for (const double missed : plan.missed)
             daemon->record_gap(missed, "scan " + s.scan_id + " was still running");
         next_s = plan.next_s;
+        board.set("next_scan_at", app::utc_text(next_s));
     }
     notify.stopping(g_stop ? "stopping on a signal" : "done");
     spdlog::info("capwatchd stops after {} scan(s)", done);

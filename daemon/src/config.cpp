@@ -1,5 +1,6 @@
 #include "capwatch/daemon/config.h"
 
+#include "capwatch/daemon/http_api.h"
 #include "capwatch/storage/yaml_fields.h"
 
 namespace capwatch::app {
@@ -188,6 +189,16 @@ Config parse_config(const std::string& text, const std::string& source_name) {
     if (auto m = root.optional_map("storage")) {
         c.storage.state_dir = m->string("state_dir", c.storage.state_dir.string());
         c.storage.min_free_mb = m->number("min_free_mb", 0.0, 1e7, c.storage.min_free_mb);
+        m->reject_unknown_keys();
+    }
+    if (auto m = root.optional_map("api")) {
+        c.api.enabled = m->boolean("enabled", c.api.enabled);
+        c.api.bind = m->string("bind", c.api.bind);
+        c.api.port = m->integer("port", 0, 65535, c.api.port);
+        c.api.token = m->string("token", "");
+        c.api.requests_per_s = m->number("requests_per_s", 0.1, 10000.0, c.api.requests_per_s);
+        if (c.api.enabled && !is_loopback(c.api.bind) && c.api.token.empty())
+            m->fail("token", "required when bind (" + c.api.bind + ") reaches beyond this machine");
         m->reject_unknown_keys();
     }
     root.reject_unknown_keys();

@@ -6,6 +6,7 @@
 #include "capwatch/daemon/growth.h"
 #include "capwatch/daemon/process_scan.h"
 #include "capwatch/daemon/scan_store.h"
+#include "capwatch/daemon/views.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/time_text.h"
 #include "capwatch/storage/capture_set.h"
@@ -127,35 +128,22 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
 int run_mushrooms(const Config& config, const QueryOptions& opt) {
     const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
     const auto rows = db.mushrooms(opt.state);
-    nlohmann::ordered_json list = nlohmann::ordered_json::array();
+    Json list = Json::array();
     if (opt.format == OutputFormat::Csv)
-        std::printf("id,state,first_seen,last_seen,diameter_mm,height_mm,x_mm,y_mm,growth_mm_per_h,ready,reason\n");
+        std::printf("%s\n", kMushroomCsvHeader);
     else if (opt.format == OutputFormat::Table)
         std::printf("%6s  %-9s  %-20s  %-20s  %8s  %7s  %8s  %s\n", "id", "state", "first seen", "last seen",
                     "diam mm", "ht mm", "mm/h", "readiness");
     for (const auto& m : rows) {
         const GrowthFigures g = growth_of(db.history(m.id));
-        if (opt.format == OutputFormat::Json) {
-            list.push_back({{"id", m.id},
-                            {"state", m.state},
-                            {"first_seen", m.first_seen},
-                            {"last_seen", m.last_seen},
-                            {"diameter_mm", m.diameter_mm},
-                            {"height_mm", m.height_mm},
-                            {"x_mm", m.x_mm},
-                            {"y_mm", m.y_mm},
-                            {"growth_mm_per_h", g.rate_mm_per_h},
-                            {"ready", g.ready},
-                            {"reason", g.reason}});
-        } else if (opt.format == OutputFormat::Csv) {
-            std::printf("%d,%s,%s,%s,%.1f,%.1f,%.1f,%.1f,%.3f,%d,%s\n", m.id, m.state.c_str(), m.first_seen.c_str(),
-                        m.last_seen.c_str(), m.diameter_mm, m.height_mm, m.x_mm, m.y_mm, g.rate_mm_per_h, g.ready ? 1 : 0,
-                        storage::csv_field(g.reason).c_str());
-        } else {
+        if (opt.format == OutputFormat::Json)
+            list.push_back(mushroom_json(m, g));
+        else if (opt.format == OutputFormat::Csv)
+            std::printf("%s\n", mushroom_csv(m, g).c_str());
+        else
             std::printf("%6d  %-9s  %-20s  %-20s  %8.1f  %7.1f  %8.2f  %s\n", m.id, m.state.c_str(),
                         m.first_seen.c_str(), m.last_seen.c_str(), m.diameter_mm, m.height_mm, g.rate_mm_per_h,
                         g.reason.c_str());
-        }
     }
     if (opt.format == OutputFormat::Json)
         std::printf("%s\n", list.dump(2).c_str());
@@ -166,36 +154,17 @@ int run_history(const Config& config, const QueryOptions& opt) {
     const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
     const auto rows = db.history(opt.id);
     if (opt.format == OutputFormat::Json) {
-        nlohmann::ordered_json list = nlohmann::ordered_json::array();
-        for (const auto& o : rows)
-            list.push_back({{"scan_id", o.scan_id},
-                            {"started_at", o.started_at},
-                            {"x_mm", o.x_mm},
-                            {"y_mm", o.y_mm},
-                            {"diameter_mm", o.diameter_mm},
-                            {"feret_mm", o.feret_mm},
-                            {"height_mm", o.height_mm},
-                            {"area_mm2", o.area_mm2},
-                            {"flatness", o.flatness},
-                            {"outline_radius_mm", o.outline_radius_mm}});
-        const GrowthFigures g = growth_of(rows);
-        nlohmann::ordered_json j = {{"id", opt.id},
-                                    {"growth_mm_per_h", g.rate_mm_per_h},
-                                    {"ready", g.ready},
-                                    {"reason", g.reason},
-                                    {"observations", list}};
-        std::printf("%s\n", j.dump(2).c_str());
+        std::printf("%s\n", history_json(opt.id, rows).dump(2).c_str());
         return 0;
     }
     if (opt.format == OutputFormat::Csv)
-        std::printf("scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness\n");
+        std::printf("%s\n", kHistoryCsvHeader);
     else
         std::printf("%-8s  %-20s  %8s  %8s  %8s  %7s  %7s  %8s\n", "scan", "started", "x mm", "y mm", "diam mm",
                     "ht mm", "area", "flatness");
     for (const auto& o : rows) {
         if (opt.format == OutputFormat::Csv)
-            std::printf("%s,%s,%.1f,%.1f,%.1f,%.1f,%.1f,%.0f,%.3f\n", o.scan_id.c_str(), o.started_at.c_str(), o.x_mm,
-                        o.y_mm, o.diameter_mm, o.feret_mm, o.height_mm, o.area_mm2, o.flatness);
+            std::printf("%s\n", observation_csv(o).c_str());
         else
             std::printf("%-8s  %-20s  %8.1f  %8.1f  %8.1f  %7.1f  %7.0f  %8.3f\n", o.scan_id.c_str(),
                         o.started_at.c_str(), o.x_mm, o.y_mm, o.diameter_mm, o.height_mm, o.area_mm2, o.flatness);
@@ -211,16 +180,9 @@ int run_scans(const Config& config, const QueryOptions& opt) {
     const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
     const auto rows = db.scans(opt.last);
     if (opt.format == OutputFormat::Json) {
-        nlohmann::ordered_json list = nlohmann::ordered_json::array();
+        Json list = Json::array();
         for (const auto& s : rows)
-            list.push_back({{"scan_id", s.scan_id},
-                            {"started_at", s.started_at},
-                            {"finished_at", s.finished_at},
-                            {"status", s.status},
-                            {"reason", s.reason},
-                            {"frames", s.frames},
-                            {"mushrooms", s.mushrooms},
-                            {"timing_ms", nlohmann::json::parse(s.timing_json, nullptr, false)}});
+            list.push_back(scan_json(s));
         std::printf("%s\n", list.dump(2).c_str());
         return 0;
     }

@@ -383,26 +383,76 @@ std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
     return out;
 }
 
+namespace {
+
+constexpr const char* kScanColumns =
+    "SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, s.timing_json, s.caps, s.seq "
+    "FROM scans s ";
+
+ScanRow scan_of(const Statement& s) {
+    ScanRow r;
+    r.scan_id = s.text(0);
+    r.started_at = s.text(1);
+    r.finished_at = s.text(2);
+    r.status = s.text(3);
+    r.reason = s.text(4);
+    r.frames = static_cast<int>(s.integer(5));
+    r.timing_json = s.text(6);
+    r.mushrooms = static_cast<int>(s.integer(7));
+    return r;
+}
+
+} // namespace
+
 std::vector<ScanRow> GrowthDb::scans(int last) const {
-    Statement s(m_handle->db,
-                "SELECT * FROM (SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, "
-                "s.timing_json, s.caps, s.seq FROM scans s "
-                "ORDER BY s.seq DESC LIMIT ?) ORDER BY 9",
-                m_file);
+    const std::string sql =
+        std::string("SELECT * FROM (") + kScanColumns + "ORDER BY s.seq DESC LIMIT ?) ORDER BY 9";
+    Statement s(m_handle->db, sql.c_str(), m_file);
     s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
     std::vector<ScanRow> out;
-    while (s.step()) {
-        ScanRow r;
-        r.scan_id = s.text(0);
-        r.started_at = s.text(1);
-        r.finished_at = s.text(2);
-        r.status = s.text(3);
-        r.reason = s.text(4);
-        r.frames = static_cast<int>(s.integer(5));
-        r.timing_json = s.text(6);
-        r.mushrooms = static_cast<int>(s.integer(7));
-        out.push_back(r);
-    }
+    while (s.step())
+        out.push_back(scan_of(s));
+    return out;
+}
+
+std::vector<ScanRow> GrowthDb::scans_before(const std::string& before_scan_id, int limit) const {
+    const std::string sql = std::string(kScanColumns) +
+                            "WHERE ?1 = '' OR s.seq < (SELECT seq FROM scans WHERE scan_id = ?1) "
+                            "ORDER BY s.seq DESC LIMIT ?2";
+    Statement s(m_handle->db, sql.c_str(), m_file);
+    s.bind(1, before_scan_id).bind(2, static_cast<int64_t>(limit));
+    std::vector<ScanRow> out;
+    while (s.step())
+        out.push_back(scan_of(s));
+    return out;
+}
+
+std::optional<ScanRow> GrowthDb::scan(const std::string& scan_id) const {
+    const std::string sql = std::string(kScanColumns) + "WHERE s.scan_id = ?";
+    Statement s(m_handle->db, sql.c_str(), m_file);
+    s.bind(1, scan_id);
+    if (!s.step())
+        return std::nullopt;
+    return scan_of(s);
+}
+
+std::optional<MushroomRow> GrowthDb::mushroom(int id) const {
+    const std::string sql = std::string(kMushroomColumns) + "WHERE m.id = ?";
+    Statement s(m_handle->db, sql.c_str(), m_file);
+    s.bind(1, static_cast<int64_t>(id));
+    if (!s.step())
+        return std::nullopt;
+    return mushroom_of(s);
+}
+
+std::vector<std::pair<std::string, long>> GrowthDb::counts(const std::string& what) const {
+    // Two fixed statements: the column is never text from a caller.
+    const char* sql = what == "scans" ? "SELECT status, count(*) FROM scans GROUP BY status ORDER BY status"
+                                      : "SELECT state, count(*) FROM mushrooms GROUP BY state ORDER BY state";
+    Statement s(m_handle->db, sql, m_file);
+    std::vector<std::pair<std::string, long>> out;
+    while (s.step())
+        out.emplace_back(s.text(0), static_cast<long>(s.integer(1)));
     return out;
 }
 

@@ -64,6 +64,9 @@ TEST_CASE("Config errors name the file, line, key path and expectation", "[confi
     CHECK_THROWS_WITH(parse_config("rail:\n  axis: A\n", "j.yaml"), Contains("rail.axis") && Contains("one of X, Y, Z"));
     CHECK_THROWS_WITH(parse_config("switches:\n  - name: door\n    chip: gpiochip0\n", "m.yaml"),
                       Contains("switches[0].line") && Contains("missing"));
+    CHECK_THROWS_WITH(parse_config("api:\n  bind: 0.0.0.0\n", "o.yaml"), Contains("api.token") && Contains("beyond this machine"));
+    CHECK(parse_config("api:\n  bind: 0.0.0.0\n  token: abc\n", "p.yaml").api.token == "abc");
+    CHECK_THROWS_WITH(parse_config("api:\n  port: 70000\n", "q.yaml"), Contains("api.port"));
     const Config sw = parse_config("switches:\n  - name: door\n    chip: gpiochip0\n    line: '12'\n    active_low: true\n", "n.yaml");
     REQUIRE(sw.switches.size() == 1);
     CHECK(sw.switches[0].name == "door");

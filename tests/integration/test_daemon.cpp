@@ -2,6 +2,10 @@
 // test socket in NOTIFY_SOCKET that receives what systemd would.
 #include "capwatch/storage/growth_db.h"
 
+#include <httplib.h>
+#include <nlohmann/json.hpp>
+#include <regex>
+
 #include "small_rig.h"
 #include "temp_dir.h"
 
@@ -36,6 +40,8 @@ light:
 simulator:
   bed_time_scale: 200.0
   start_h: 36.0
+api:
+  port: 0
 )";
 
 // A datagram socket standing in for systemd's notification socket. A
@@ -264,4 +270,38 @@ TEST_CASE("capwatchd: a door switch on a GPIO chip that is not there stops the s
     CHECK_THAT(log, Contains("start-up") && Contains("gpiochip-capwatch-none") && Contains("line '12'"));
     std::this_thread::sleep_for(std::chrono::milliseconds(200));
     CHECK(count_containing(sock.drain(), "READY=1") == 0);
+}
+
+TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the start", "[cli][daemon][api]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = dir / "rig.yaml";
+    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 60\nstorage:\n  state_dir: '" << (dir / "state").string()
+                       << "'\n";
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
+    REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
+    std::smatch port;
+    const std::string log = read_file(dir / "log.txt");
+    REQUIRE(std::regex_search(log, port, std::regex("api: http://127.0.0.1:([0-9]+)/")));
+    httplib::Client c("127.0.0.1", std::stoi(port[1]));
+    auto r = c.Get("/api/v1/status");
+    REQUIRE(r);
+    CHECK(r->status == 200);
+    const auto st = nlohmann::json::parse(r->body);
+    CHECK(st["self_test"]["ok"] == true);
+    CHECK(st.contains("next_scan_at"));
+    CHECK(st["disk_free_bytes"].get<double>() > 0);
+    ::kill(d.pid, SIGTERM);
+    CHECK(d.wait(std::chrono::seconds(10)) == 0);
+
+    // Another program on the configured port.
+    httplib::Server other;
+    const int taken = other.bind_to_any_port("127.0.0.1");
+    const fs::path cfg2 = dir / "taken.yaml";
+    std::string rig = kRig;
+    rig.replace(rig.find("port: 0"), 7, "port: " + std::to_string(taken));
+    std::ofstream(cfg2) << rig << "storage:\n  state_dir: '" << (dir / "state2").string() << "'\n";
+    Daemon busy({"--config", cfg2.string(), "--once"}, sock.path(), dir / "busy.txt", false);
+    CHECK(busy.wait(std::chrono::seconds(20)) == 1);
+    CHECK_THAT(read_file(dir / "busy.txt"), Contains("127.0.0.1:" + std::to_string(taken)) && Contains("in use"));
 }

@@ -119,6 +119,14 @@ struct StorageConfig {
     double min_free_mb = 200.0;         // the self-test fails below this much free space in state_dir
 };
 
+struct ApiConfig {
+    bool enabled = true;
+    std::string bind = "127.0.0.1";     // any other address needs a token
+    int port = 8080;                    // 0: any free port
+    std::string token;                  // bearer token; required off loopback
+    double requests_per_s = 20.0;
+};
+
 struct Config {
     std::string source;                 // file it came from, or "<embedded sim.yaml>"
     CameraConfig camera;
@@ -131,6 +139,7 @@ struct Config {
     SimulatorConfig simulator;
     ScheduleConfig schedule;
     StorageConfig storage;
+    ApiConfig api;
 };
 
 // Throws storage::FormatError naming file, line, key path and expectation.

@@ -132,6 +132,12 @@ public:
     std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state = std::nullopt) const;
     std::vector<ObservationRow> history(int mushroom_id) const; // throws NotFound
     std::vector<ScanRow> scans(int last = 0) const;             // all when 0, newest last
+    // Up to `limit` scans before `before_scan_id` (all when empty), newest first: pages for the API.
+    std::vector<ScanRow> scans_before(const std::string& before_scan_id, int limit) const;
+    std::optional<ScanRow> scan(const std::string& scan_id) const;
+    std::optional<MushroomRow> mushroom(int id) const;
+    // Rows per scan status ("scans") or per mushroom state ("mushrooms").
+    std::vector<std::pair<std::string, long>> counts(const std::string& what) const;
     // Open tracks to resume a tracker: growing or ready mushrooms with their
     // last observation and scans since (by the scan count).
     std::vector<MushroomRow> open_mushrooms() const;

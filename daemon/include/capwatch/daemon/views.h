@@ -1,0 +1,29 @@
+#pragma once
+// The growth database as JSON and CSV: one rendering for `capwatch` on the
+// command line and for the HTTP API, so scripts see the same fields in both.
+
+#include "capwatch/daemon/growth.h"
+#include "capwatch/storage/growth_db.h"
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+namespace capwatch::app {
+
+using Json = nlohmann::ordered_json;
+
+Json mushroom_json(const storage::MushroomRow& m, const GrowthFigures& g);
+Json observation_json(const storage::ObservationRow& o);
+Json history_json(int id, const std::vector<storage::ObservationRow>& rows);
+Json scan_json(const storage::ScanRow& s);
+
+inline constexpr const char* kMushroomCsvHeader =
+    "id,state,first_seen,last_seen,diameter_mm,height_mm,x_mm,y_mm,growth_mm_per_h,ready,reason";
+std::string mushroom_csv(const storage::MushroomRow& m, const GrowthFigures& g);
+inline constexpr const char* kHistoryCsvHeader =
+    "scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness";
+std::string observation_csv(const storage::ObservationRow& o);
+
+} // namespace capwatch::app

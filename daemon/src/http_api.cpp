@@ -1,0 +1,321 @@
+#include "capwatch/daemon/http_api.h"
+
+#include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/views.h"
+#include "capwatch/storage/growth_db.h"
+
+#include <httplib.h>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+namespace capwatch::app {
+namespace fs = std::filesystem;
+
+bool is_loopback(const std::string& bind) {
+    return bind == "127.0.0.1" || bind == "localhost" || bind == "::1" || bind.rfind("127.", 0) == 0;
+}
+
+namespace {
+
+void send_json(httplib::Response& res, const Json& j, int status = 200) {
+    res.status = status;
+    res.set_content(j.dump(2) + "\n", "application/json");
+}
+
+void send_error(httplib::Response& res, int status, const std::string& message) {
+    send_json(res, Json{{"error", message}}, status);
+}
+
+// A request that cannot be answered: its status and what to say.
+struct HttpError {
+    int status;
+    std::string message;
+};
+
+int parse_int(const std::string& text, const std::string& what, long min, long max) {
+    if (text.empty() || text.size() > 10 || text.find_first_not_of("0123456789") != std::string::npos)
+        throw HttpError{400, what + " must be an integer in [" + std::to_string(min) + ", " + std::to_string(max) +
+                                 "], got '" + text + "'"};
+    const long v = std::stol(text);
+    if (v < min || v > max)
+        throw HttpError{400, what + " must be an integer in [" + std::to_string(min) + ", " + std::to_string(max) +
+                                 "], got " + text};
+    return static_cast<int>(v);
+}
+
+std::string scan_id_param(const std::string& text) {
+    if (text.empty() || text.size() > 12 || text.find_first_not_of("0123456789") != std::string::npos)
+        throw HttpError{400, "a scan id is decimal digits, got '" + text + "'"};
+    return text;
+}
+
+// Token bucket: `rate` a second, bursts of twice that.
+class RateLimit {
+public:
+    explicit RateLimit(double rate) : m_rate(rate), m_tokens(2 * rate) {}
+    bool take() {
+        const std::lock_guard lock(m_mutex);
+        const auto now = std::chrono::steady_clock::now();
+        m_tokens = std::min(2 * m_rate, m_tokens + m_rate * std::chrono::duration<double>(now - m_last).count());
+        m_last = now;
+        if (m_tokens < 1.0)
+            return false;
+        m_tokens -= 1.0;
+        return true;
+    }
+
+private:
+    std::mutex m_mutex;
+    double m_rate, m_tokens;
+    std::chrono::steady_clock::time_point m_last = std::chrono::steady_clock::now();
+};
+
+} // namespace
+
+struct ApiServer::Impl {
+    ApiOptions opt;
+    httplib::Server server;
+    std::thread thread;
+    RateLimit rate_limit;
+    explicit Impl(ApiOptions o) : opt(std::move(o)), rate_limit(opt.requests_per_s) {}
+
+    storage::GrowthDb db() const {
+        try {
+            return storage::GrowthDb::open(opt.db_file, true);
+        } catch (const storage::DbError& e) {
+            throw HttpError{503, e.what()};
+        }
+    }
+
+    // Runs a handler; HttpError and database errors become JSON errors.
+    template <class F>
+    httplib::Server::Handler guarded(F f) {
+        return [f](const httplib::Request& req, httplib::Response& res) {
+            try {
+                f(req, res);
+            } catch (const HttpError& e) {
+                send_error(res, e.status, e.message);
+            } catch (const storage::NotFound& e) {
+                send_error(res, 404, e.what());
+            } catch (const std::exception& e) {
+                spdlog::error("api: {} {}: {}", req.method, req.path, e.what());
+                send_error(res, 500, e.what());
+            }
+        };
+    }
+
+    void routes() {
+        // httplib's default sets SO_REUSEPORT, with which a second daemon
+        // would share the port silently; SO_REUSEADDR alone makes a port in
+        // use an error, as it must be.
+        server.set_socket_options([](socket_t sock) {
+            int yes = 1;
+            ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+        });
+        server.set_payload_max_length(8 * 1024);
+        server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
+            if (req.path != "/healthz" && !opt.token.empty() &&
+                req.get_header_value("Authorization") != "Bearer " + opt.token) {
+                res.set_header("WWW-Authenticate", "Bearer");
+                send_error(res, 401, "a bearer token is required (Authorization: Bearer <api.token>)");
+                return httplib::Server::HandlerResponse::Handled;
+            }
+            if (!rate_limit.take()) {
+                res.set_header("Retry-After", "1");
+                send_error(res, 429, "too many requests; at most " + std::to_string(opt.requests_per_s) + " a second");
+                return httplib::Server::HandlerResponse::Handled;
+            }
+            return httplib::Server::HandlerResponse::Unhandled;
+        });
+        // Read-only: other methods are refused as such, not as unknown paths.
+        const auto refuse = [](const httplib::Request&, httplib::Response& res) {
+            res.set_header("Allow", "GET");
+            send_error(res, 405, "the API is read-only: GET only");
+        };
+        server.Post(".*", refuse);
+        server.Put(".*", refuse);
+        server.Delete(".*", refuse);
+        server.Patch(".*", refuse);
+        server.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+            if (res.body.empty())
+                send_error(res, res.status, "no such resource: " + req.path);
+        });
+
+        server.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { res.set_content("ok\n", "text/plain"); });
+
+        server.Get("/api/v1/status", guarded([this](const httplib::Request&, httplib::Response& res) {
+                       Json j = opt.status ? opt.status() : Json::object();
+                       j["version"] = CAPWATCH_VERSION;
+                       const storage::GrowthDb d = db();
+                       const auto last = d.scans(1);
+                       j["last_scan"] = last.empty() ? Json() : scan_json(last.back());
+                       send_json(res, j);
+                   }));
+
+        server.Get("/api/v1/scans", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const int limit = req.has_param("limit") ? parse_int(req.get_param_value("limit"), "limit", 1, 1000) : 50;
+                       const std::string before = req.has_param("before") ? scan_id_param(req.get_param_value("before")) : "";
+                       Json list = Json::array();
+                       for (const auto& s : db().scans_before(before, limit))
+                           list.push_back(scan_links(scan_json(s), s.scan_id));
+                       send_json(res, list);
+                   }));
+
+        server.Get(R"(/api/v1/scans/([^/]+))", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const std::string id = scan_id_param(req.matches[1]);
+                       const auto s = db().scan(id);
+                       if (!s)
+                           throw HttpError{404, "no scan " + id};
+                       send_json(res, scan_links(scan_json(*s), id));
+                   }));
+
+        server.Get(R"(/api/v1/scans/([^/]+)/([^/]+))", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const std::string id = scan_id_param(req.matches[1]);
+                       const std::string name = req.matches[2];
+                       // Three names, nothing built from the request reaches the file system.
+                       static const std::pair<const char*, const char*> kImages[] = {
+                           {"mosaic.png", "image/png"}, {"overlay.jpg", "image/jpeg"}, {"labels.png", "image/png"}};
+                       const auto it = std::find_if(std::begin(kImages), std::end(kImages),
+                                                    [&](const auto& k) { return name == k.first; });
+                       if (it == std::end(kImages))
+                           throw HttpError{404, "a scan has mosaic.png, overlay.jpg and labels.png, not '" + name + "'"};
+                       std::ifstream in(opt.export_root / id / it->first, std::ios::binary);
+                       if (!in)
+                           throw HttpError{404, "scan " + id + " has no " + it->first + " (no export, or retention removed it)"};
+                       std::stringstream bytes;
+                       bytes << in.rdbuf();
+                       res.set_content(bytes.str(), it->second);
+                   }));
+
+        server.Get("/api/v1/mushrooms", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       std::optional<std::string> state;
+                       if (req.has_param("state")) {
+                           state = req.get_param_value("state");
+                           if (*state != "ready" && *state != "growing" && *state != "harvested" && *state != "lost")
+                               throw HttpError{400, "state must be ready, growing, harvested or lost, got '" + *state + "'"};
+                       }
+                       const storage::GrowthDb d = db();
+                       Json list = Json::array();
+                       for (const auto& m : d.mushrooms(state))
+                           list.push_back(mushroom_json(m, growth_of(d.history(m.id))));
+                       send_json(res, list);
+                   }));
+
+        server.Get(R"(/api/v1/mushrooms/([^/]+))", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const int id = parse_int(req.matches[1], "a mushroom id", 1, 2147483647);
+                       const storage::GrowthDb d = db();
+                       const auto m = d.mushroom(id);
+                       if (!m)
+                           throw HttpError{404, "no mushroom " + std::to_string(id)};
+                       Json j = mushroom_json(*m, growth_of(d.history(id)));
+                       j["history"] = "/api/v1/mushrooms/" + std::to_string(id) + "/history";
+                       send_json(res, j);
+                   }));
+
+        server.Get(R"(/api/v1/mushrooms/([^/]+)/history)", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const int id = parse_int(req.matches[1], "a mushroom id", 1, 2147483647);
+                       const auto rows = db().history(id); // NotFound: 404
+                       const std::string format = req.has_param("format") ? req.get_param_value("format") : "json";
+                       if (format == "csv") {
+                           std::string csv = std::string(kHistoryCsvHeader) + "\n";
+                           for (const auto& o : rows)
+                               csv += observation_csv(o) + "\n";
+                           res.set_content(csv, "text/csv");
+                       } else if (format == "json") {
+                           send_json(res, history_json(id, rows));
+                       } else {
+                           throw HttpError{400, "format must be json or csv, got '" + format + "'"};
+                       }
+                   }));
+
+        server.Get("/api/v1/harvest", guarded([this](const httplib::Request&, httplib::Response& res) {
+                       const storage::GrowthDb d = db();
+                       auto ready = d.mushrooms(std::string("ready"));
+                       // In the order a picker on the rail meets them: along the rail, then across.
+                       std::sort(ready.begin(), ready.end(), [](const auto& a, const auto& b) {
+                           return a.y_mm != b.y_mm ? a.y_mm < b.y_mm : a.x_mm < b.x_mm;
+                       });
+                       Json list = Json::array();
+                       for (const auto& m : ready)
+                           list.push_back({{"id", m.id},
+                                           {"x_mm", m.x_mm},
+                                           {"y_mm", m.y_mm},
+                                           {"diameter_mm", m.diameter_mm},
+                                           {"height_mm", m.height_mm},
+                                           {"last_seen", m.last_seen}});
+                       send_json(res, Json{{"coordinates", "bed mm (capture-format.md)"}, {"ready", list}});
+                   }));
+
+        server.Get("/metrics", guarded([this](const httplib::Request&, httplib::Response& res) {
+                       const storage::GrowthDb d = db();
+                       std::ostringstream m;
+                       m << "# HELP capwatch_scans_total Scans stored, by outcome.\n# TYPE capwatch_scans_total counter\n";
+                       for (const auto& [status, n] : d.counts("scans"))
+                           m << "capwatch_scans_total{status=\"" << status << "\"} " << n << "\n";
+                       m << "# HELP capwatch_mushrooms Mushrooms tracked, by state.\n# TYPE capwatch_mushrooms gauge\n";
+                       for (const auto& [state, n] : d.counts("mushrooms"))
+                           m << "capwatch_mushrooms{state=\"" << state << "\"} " << n << "\n";
+                       const auto last = d.scans(1);
+                       if (!last.empty()) {
+                           m << "# HELP capwatch_last_scan_stage_ms The last scan's stage durations.\n"
+                                "# TYPE capwatch_last_scan_stage_ms gauge\n";
+                           const auto timing = nlohmann::json::parse(last.back().timing_json, nullptr, false);
+                           if (timing.is_object())
+                               for (const auto& [stage, ms] : timing.items())
+                                   if (ms.is_number())
+                                       m << "capwatch_last_scan_stage_ms{stage=\"" << stage << "\"} " << ms.get<double>() << "\n";
+                           m << "capwatch_last_scan_caps " << last.back().mushrooms << "\n";
+                       }
+                       const Json status = opt.status ? opt.status() : Json::object();
+                       if (status.contains("disk_free_bytes"))
+                           m << "# TYPE capwatch_disk_free_bytes gauge\ncapwatch_disk_free_bytes "
+                             << status["disk_free_bytes"].get<double>() << "\n";
+                       res.set_content(m.str(), "text/plain; version=0.0.4");
+                   }));
+    }
+
+    static Json scan_links(Json j, const std::string& id) {
+        const std::string base = "/api/v1/scans/" + id;
+        j["links"] = {{"self", base},
+                      {"mosaic", base + "/mosaic.png"},
+                      {"overlay", base + "/overlay.jpg"},
+                      {"labels", base + "/labels.png"}};
+        return j;
+    }
+};
+
+ApiServer::ApiServer(ApiOptions options) : m_impl(std::make_unique<Impl>(std::move(options))) { m_impl->routes(); }
+
+ApiServer::~ApiServer() { stop(); }
+
+void ApiServer::start() {
+    const ApiOptions& o = m_impl->opt;
+    if (o.port == 0)
+        m_port = m_impl->server.bind_to_any_port(o.bind);
+    else
+        m_port = m_impl->server.bind_to_port(o.bind, o.port) ? o.port : -1;
+    if (m_port <= 0)
+        throw std::runtime_error("api: cannot listen on " + o.bind + ":" + std::to_string(o.port) +
+                                 " (in use by another program, or not an address of this machine)");
+    m_impl->thread = std::thread([this] { m_impl->server.listen_after_bind(); });
+    // Until the loop runs, httplib's stop() would be lost and the loop never
+    // end: return only once it serves.
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (!m_impl->server.is_running() && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+}
+
+void ApiServer::stop() {
+    if (m_impl->thread.joinable()) {
+        m_impl->server.stop();
+        m_impl->thread.join();
+    }
+}
+
+} // namespace capwatch::app

@@ -535,8 +535,8 @@ void GrblSim::run() {
             m_homings++;
         m_moves = m.moves;
         if (m.close_now) {
+            m_closed = true; // before the close: the driver sees the hang-up at once
             m_master.reset();
-            m_closed = true;
             return;
         }
         // Out in small pieces: the driver must join lines split across reads.

@@ -21,8 +21,6 @@
 #include <cstdlib>
 #include <thread>
 
-#include <sys/statvfs.h>
-
 namespace {
 
 std::atomic<bool> g_stop{false};
@@ -43,18 +41,8 @@ void install_signals() {
         sigaction(sig, &sa, nullptr);
 }
 
-double wall_now() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 double steady_now() {
     return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-double free_bytes(const std::filesystem::path& dir) {
-    struct statvfs st {};
-    if (::statvfs(dir.c_str(), &st) != 0)
-        return -1;
-    return static_cast<double>(st.f_bavail) * static_cast<double>(st.f_frsize);
 }
 
 // What /api/v1/status shows: written by the scan loop, read by the HTTP
@@ -139,12 +127,12 @@ int main(int argc, char** argv) {
         a.port = config.api.port;
         a.token = config.api.token;
         a.requests_per_s = config.api.requests_per_s;
-        a.db_file = config.storage.state_dir / "growth.db";
-        a.export_root = config.storage.state_dir / "exports";
+        a.db_file = config.storage.db_file();
+        a.export_root = config.storage.export_root();
         const std::filesystem::path state_dir = config.storage.state_dir;
         a.status = [&board, state_dir] {
             nlohmann::ordered_json s = board.get();
-            s["disk_free_bytes"] = free_bytes(state_dir);
+            s["disk_free_bytes"] = app::free_bytes(state_dir);
             return s;
         };
         api = std::make_unique<app::ApiServer>(a);
@@ -170,7 +158,7 @@ int main(int argc, char** argv) {
     }
 
     const double interval_s = config.schedule.interval_min * 60.0;
-    double next_s = once ? wall_now() : app::slot_at_or_after(wall_now(), interval_s);
+    double next_s = once ? app::wall_clock_s() : app::slot_at_or_after(app::wall_clock_s(), interval_s);
     notify.ready("ready; first scan at " + app::utc_text(next_s));
     board.set("next_scan_at", app::utc_text(next_s));
     board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
@@ -181,14 +169,14 @@ int main(int argc, char** argv) {
     while (!g_stop) {
         // Wait for the slot on the monotonic clock, in short steps that feed
         // the watchdog and notice signals and wall-clock jumps.
-        double wall0 = wall_now(), steady0 = steady_now();
+        double wall0 = app::wall_clock_s(), steady0 = steady_now();
         while (!g_stop && !once) {
-            const double left = next_s - wall_now();
+            const double left = next_s - app::wall_clock_s();
             if (left <= 0)
                 break;
             std::this_thread::sleep_for(std::chrono::duration<double>(std::min(left, 0.5)));
             notify.watchdog();
-            const double wall1 = wall_now(), steady1 = steady_now();
+            const double wall1 = app::wall_clock_s(), steady1 = steady_now();
             if (app::wall_clock_jumped(wall0, steady0, wall1, steady1)) {
                 spdlog::warn("the wall clock jumped by {:.0f} s; the next slot follows the new time",
                              (wall1 - wall0) - (steady1 - steady0));
@@ -215,7 +203,7 @@ int main(int argc, char** argv) {
         ++done;
         if (once || (cycles > 0 && done >= cycles))
             break;
-        const app::SlotPlan plan = app::plan_after(next_s, wall_now(), interval_s);
+        const app::SlotPlan plan = app::plan_after(next_s, app::wall_clock_s(), interval_s);
         for (const double missed : plan.missed)
             daemon->record_gap(missed, "scan " + s.scan_id + " was still running");
         next_s = plan.next_s;

@@ -122,4 +122,21 @@ drivers::LightOptions to_drivers(const LightConfig& l) {
     return o;
 }
 
+drivers::CameraOptions to_drivers(const CameraConfig& c) {
+    drivers::CameraOptions o;
+    o.device = c.device;
+    o.calibration_file = c.calibration_file;
+    o.serial = c.serial;
+    o.width = c.width;
+    o.height = c.height;
+    o.fps = c.fps;
+    o.exposure = c.exposure;
+    o.gain = c.gain;
+    o.min_depth_mm = c.min_depth_mm;
+    o.max_depth_mm = c.max_depth_mm;
+    o.max_failures = c.max_failures;
+    o.depth_unit_mm = c.depth_unit_mm;
+    return o;
+}
+
 } // namespace capwatch::app

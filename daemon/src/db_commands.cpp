@@ -30,7 +30,7 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 fs::path db_path(const Config& config, const std::optional<fs::path>& option) {
-    return option ? *option : config.storage.state_dir / "growth.db";
+    return option ? *option : config.storage.db_file();
 }
 
 void progress(bool terminal, size_t done, size_t total, const std::string& line) {
@@ -69,7 +69,7 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
         }
     }
     const fs::path db_file = db_path(config, opt.db);
-    const fs::path export_root = opt.exports ? *opt.exports : config.storage.state_dir / "exports";
+    const fs::path export_root = opt.exports ? *opt.exports : config.storage.export_root();
     std::error_code ec;
     if (db_file.has_parent_path())
         fs::create_directories(db_file.parent_path(), ec);

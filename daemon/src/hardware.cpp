@@ -9,23 +9,6 @@
 
 namespace capwatch::app {
 
-drivers::CameraOptions to_drivers(const CameraConfig& c) {
-    drivers::CameraOptions o;
-    o.device = c.device;
-    o.calibration_file = c.calibration_file;
-    o.serial = c.serial;
-    o.width = c.width;
-    o.height = c.height;
-    o.fps = c.fps;
-    o.exposure = c.exposure;
-    o.gain = c.gain;
-    o.min_depth_mm = c.min_depth_mm;
-    o.max_depth_mm = c.max_depth_mm;
-    o.max_failures = c.max_failures;
-    o.depth_unit_mm = c.depth_unit_mm;
-    return o;
-}
-
 // What the sim and replay backends draw on.
 struct Hardware::World {
     std::unique_ptr<sim::BedModel> model;

@@ -23,11 +23,7 @@ namespace {
 storage::GrowthDb open_db(const Config& c) {
     std::error_code ec;
     fs::create_directories(c.storage.state_dir, ec);
-    return storage::GrowthDb::open(c.storage.state_dir / "growth.db");
-}
-
-double wall_now() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+    return storage::GrowthDb::open(c.storage.db_file());
 }
 
 drivers::RailLog rail_log() {
@@ -35,6 +31,13 @@ drivers::RailLog rail_log() {
 }
 
 } // namespace
+
+double free_bytes(const fs::path& dir) {
+    struct statvfs st {};
+    if (::statvfs(dir.c_str(), &st) != 0)
+        return -1;
+    return static_cast<double>(st.f_bavail) * static_cast<double>(st.f_frsize);
+}
 
 std::string SelfTestResult::summary() const {
     std::string s = ok ? "self-test passed" : "self-test failed";
@@ -74,10 +77,10 @@ SelfTestResult ScanDaemon::self_test() {
         m_notify.watchdog();
     };
     check("disk", [&] {
-        struct statvfs st {};
-        if (::statvfs(m_config.storage.state_dir.c_str(), &st) != 0)
+        const double bytes = free_bytes(m_config.storage.state_dir);
+        if (bytes < 0)
             throw std::runtime_error(m_config.storage.state_dir.string() + ": cannot read free space");
-        const double free_mb = static_cast<double>(st.f_bavail) * static_cast<double>(st.f_frsize) / 1e6;
+        const double free_mb = bytes / 1e6;
         if (free_mb < m_config.storage.min_free_mb)
             throw std::runtime_error(m_config.storage.state_dir.string() + " has " + std::to_string(free_mb) +
                                      " MB free, under storage.min_free_mb");
@@ -116,8 +119,7 @@ SelfTestResult ScanDaemon::self_test() {
     return r;
 }
 
-void ScanDaemon::reinit_drivers() {
-    spdlog::warn("{} failed scans in a row: re-initialising the drivers", m_failures_in_a_row);
+void ScanDaemon::rebuild_drivers() {
     m_hw.reset(); // the old ones let go of their devices first
     m_hw = std::make_unique<Hardware>(m_config, rail_log());
     m_hw->rail().init();
@@ -126,10 +128,7 @@ void ScanDaemon::reinit_drivers() {
 
 void ScanDaemon::reconfigure(Config config) {
     m_config = std::move(config);
-    m_hw.reset();
-    m_hw = std::make_unique<Hardware>(m_config, rail_log());
-    m_hw->rail().init();
-    m_hw->camera().open();
+    rebuild_drivers();
 }
 
 void ScanDaemon::record_gap(double slot_s, const std::string& reason) {
@@ -145,7 +144,7 @@ ScanSummary ScanDaemon::scan(double slot_s) {
     sum.scan_id = storage::scan_id_of(seq);
     storage::ScanInfo info;
     info.scan_id = sum.scan_id;
-    info.started_at = utc_text(std::floor(wall_now())); // whole seconds: the slot, as people read it
+    info.started_at = utc_text(std::floor(wall_clock_s())); // whole seconds: the slot, as people read it
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
                      m_config.simulator.start_h +
@@ -160,11 +159,7 @@ ScanSummary ScanDaemon::scan(double slot_s) {
         return {};
     };
     hooks.progress = [this](const std::string&) { m_notify.watchdog(); };
-    CaptureOutcome cap;
-    {
-        drivers::Rail& rail = m_hw->rail();
-        cap = capture_scan(rail, m_hw->camera(), m_hw->light(), m_config, hooks);
-    }
+    const CaptureOutcome cap = capture_scan(m_hw->rail(), m_hw->camera(), m_hw->light(), m_config, hooks);
     sum.capture_s = cap.seconds;
     sum.frames = cap.frames.size();
     for (size_t i = 0; i < cap.frames.size(); ++i) {
@@ -177,10 +172,11 @@ ScanSummary ScanDaemon::scan(double slot_s) {
     if (cap.status == "failed") {
         sum.status = "failed";
         sum.reason = cap.reason;
-        store_failed_scan(m_db, info, utc_text(wall_now()), cap.reason, m_config);
+        store_failed_scan(m_db, info, utc_text(wall_clock_s()), cap.reason, m_config);
         if (++m_failures_in_a_row >= m_config.schedule.reinit_after_failures && !m_stop) {
+            spdlog::warn("{} failed scans in a row: re-initialising the drivers", m_failures_in_a_row);
             try {
-                reinit_drivers();
+                rebuild_drivers();
                 m_failures_in_a_row = 0;
             } catch (const std::exception& e) {
                 spdlog::error("drivers could not be re-initialised: {}", e.what());
@@ -199,7 +195,7 @@ ScanSummary ScanDaemon::scan(double slot_s) {
                                          &m_tracker);
     m_notify.watchdog();
     const auto t_store = std::chrono::steady_clock::now();
-    sum.caps = store_processed_scan(m_db, info, p, m_config, m_config.storage.state_dir / "exports", cap.reason);
+    sum.caps = store_processed_scan(m_db, info, p, m_config, m_config.storage.export_root(), cap.reason);
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
     sum.events = p.track.events.size();
     const storage::ScanExport& e = p.exported;

@@ -1,5 +1,6 @@
 #include "capwatch/daemon/time_text.h"
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
@@ -52,6 +53,10 @@ std::optional<double> parse_utc(const std::string& text) {
     tm.tm_year -= 1900;
     tm.tm_mon -= 1;
     return static_cast<double>(timegm(&tm)) + frac;
+}
+
+double wall_clock_s() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
 } // namespace capwatch::app

@@ -117,6 +117,8 @@ struct ScheduleConfig {
 struct StorageConfig {
     std::filesystem::path state_dir = "capwatch-state";
     double min_free_mb = 200.0;         // the self-test fails below this much free space in state_dir
+    std::filesystem::path db_file() const { return state_dir / "growth.db"; }
+    std::filesystem::path export_root() const { return state_dir / "exports"; }
 };
 
 struct ApiConfig {

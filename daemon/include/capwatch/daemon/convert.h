@@ -3,6 +3,7 @@
 // include each other; only the daemon knows them all.
 
 #include "capwatch/daemon/config.h"
+#include "capwatch/drivers/camera.h"
 #include "capwatch/drivers/gpio.h"
 #include "capwatch/drivers/rail.h"
 #include "capwatch/pipeline/segment.h"
@@ -22,6 +23,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& settings);
 storage::RasterInfo to_storage(const pipeline::Raster& raster);
 drivers::RailOptions to_drivers(const RailConfig& rail);
 drivers::LightOptions to_drivers(const LightConfig& light);
+drivers::CameraOptions to_drivers(const CameraConfig& camera); // the zed backend's part; sim and replay add theirs
 
 storage::CaptureInfo capture_info(const Config& config, const std::string& description);
 sim::SimCamera to_sim(const CameraConfig& camera);

@@ -45,6 +45,4 @@ private:
     std::vector<std::pair<std::string, drivers::SwitchInput>> m_switches;
 };
 
-drivers::CameraOptions to_drivers(const CameraConfig& camera);
-
 } // namespace capwatch::app

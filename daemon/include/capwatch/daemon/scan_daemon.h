@@ -13,11 +13,15 @@
 #include "capwatch/storage/growth_db.h"
 
 #include <atomic>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <vector>
 
 namespace capwatch::app {
+
+// Free bytes on the file system of `dir`; -1 when it cannot be read.
+double free_bytes(const std::filesystem::path& dir);
 
 struct SelfTestResult {
     bool ok = true;
@@ -49,7 +53,7 @@ public:
     storage::GrowthDb& db() { return m_db; }
 
 private:
-    void reinit_drivers();
+    void rebuild_drivers();
 
     Config m_config;
     Notifier& m_notify;

@@ -10,5 +10,7 @@ namespace capwatch::app {
 std::string utc_text(double epoch_s);
 // Parses "YYYY-MM-DDTHH:MM:SS[.fff]Z"; nullopt if malformed.
 std::optional<double> parse_utc(const std::string& text);
+// The wall clock now, seconds since the epoch.
+double wall_clock_s();
 
 } // namespace capwatch::app

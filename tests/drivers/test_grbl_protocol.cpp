@@ -17,6 +17,12 @@ TEST_CASE("grbl: replies, alarms, banner, messages and settings parse", "[grbl]"
     CHECK(a.code == 2);
     CHECK_THAT(alarm_text(2), Catch::Contains("soft limit"));
     CHECK(std::string(alarm_text(42)) == "unknown alarm");
+    CHECK(describe_error(20) == "error:20 (unsupported or invalid G-code command)");
+    CHECK(describe_alarm(3) == "ALARM:3 (reset while moving; position lost, re-home)");
+    // The offsets of a $# listing read like positions.
+    REQUIRE(parse_vec3("0.000,-1000.000,2.5"));
+    CHECK(parse_vec3("0.000,-1000.000,2.5")->y == -1000.0);
+    CHECK_FALSE(parse_vec3("0.000,,1"));
     const Reply b = parse_line("Grbl 1.1h ['$' for help]");
     CHECK(b.kind == Kind::Banner);
     CHECK(b.text == "1.1h");

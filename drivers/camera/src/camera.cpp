@@ -10,6 +10,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <mutex>
 
 namespace capwatch::drivers {
@@ -26,10 +27,13 @@ void check_frame(const CameraFrame& f, int width, int height, const std::string&
     cv::Mat gray;
     cv::cvtColor(f.bgr, gray, cv::COLOR_BGR2GRAY);
     // A frame this dark is the panel off or the lens covered: nothing to see.
-    if (cv::mean(gray)[0] < 4.0)
-        throw CameraError(CameraError::Kind::BadFrame,
-                          source + ": black frame (mean level " + std::to_string(cv::mean(gray)[0]).substr(0, 4) +
-                              "; light panel off or lens covered?)");
+    const double level = cv::mean(gray)[0];
+    if (level < 4.0) {
+        char mean_text[32];
+        std::snprintf(mean_text, sizeof mean_text, "%.1f", level);
+        throw CameraError(CameraError::Kind::BadFrame, source + ": black frame (mean level " + mean_text +
+                                                           "; light panel off or lens covered?)");
+    }
 }
 
 namespace {

@@ -63,7 +63,9 @@ std::optional<std::vector<double>> numbers_of(std::string_view s, size_t min_n) 
     return out;
 }
 
-std::optional<Vec3> vec_of(std::string_view s) {
+} // namespace
+
+std::optional<Vec3> parse_vec3(std::string_view s) {
     const auto v = numbers_of(s, 1);
     if (!v)
         return std::nullopt;
@@ -73,6 +75,8 @@ std::optional<Vec3> vec_of(std::string_view s) {
     p.z = v->size() > 2 ? (*v)[2] : 0.0;
     return p;
 }
+
+namespace {
 
 MachineState state_of(std::string_view s) {
     static constexpr std::pair<std::string_view, MachineState> kStates[] = {
@@ -114,7 +118,7 @@ std::optional<StatusReport> parse_status(std::string_view r) {
             return std::nullopt;
         const std::string_view key = field.substr(0, colon), value = field.substr(colon + 1);
         if (key == "MPos" || key == "WPos" || key == "WCO") {
-            const auto v = vec_of(value);
+            const auto v = parse_vec3(value);
             if (!v)
                 return std::nullopt;
             (key == "MPos" ? st.mpos : key == "WPos" ? st.wpos : st.wco) = *v;
@@ -267,6 +271,9 @@ const char* error_text(int code) {
     default: return "unknown error";
     }
 }
+
+std::string describe_error(int code) { return "error:" + std::to_string(code) + " (" + error_text(code) + ")"; }
+std::string describe_alarm(int code) { return "ALARM:" + std::to_string(code) + " (" + alarm_text(code) + ")"; }
 
 const char* alarm_text(int code) {
     switch (code) {

@@ -45,6 +45,10 @@ GrblRail::Clock::time_point GrblRail::after(double seconds) const {
     return Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
 }
 
+void GrblRail::fail_serial(const SerialError& e) const {
+    fail(e.disconnected() ? RailError::Kind::Disconnected : RailError::Kind::Timeout, e.what());
+}
+
 void GrblRail::note(const std::string& line) const {
     if (m_log)
         m_log(line);
@@ -60,7 +64,7 @@ void GrblRail::send_line(const std::string& line) {
     try {
         m_stream->write_all(line + "\n", std::chrono::milliseconds(1000));
     } catch (const SerialError& e) {
-        fail(e.disconnected() ? RailError::Kind::Disconnected : RailError::Kind::Timeout, e.what());
+        fail_serial(e);
     }
 }
 
@@ -68,7 +72,7 @@ void GrblRail::send_realtime(char c) {
     try {
         m_stream->write_all(std::string_view(&c, 1), std::chrono::milliseconds(500));
     } catch (const SerialError& e) {
-        fail(e.disconnected() ? RailError::Kind::Disconnected : RailError::Kind::Timeout, e.what());
+        fail_serial(e);
     }
 }
 
@@ -91,7 +95,7 @@ std::optional<Reply> GrblRail::next_reply(Clock::time_point deadline) {
             case Reply::Kind::Alarm:
                 m_locked = true;
                 m_homed = false;
-                note("GRBL: ALARM:" + std::to_string(r.code) + " (" + grbl::alarm_text(r.code) + ")");
+                note("GRBL: " + grbl::describe_alarm(r.code));
                 break;
             case Reply::Kind::Garbage:
                 m_heard = r.text.substr(0, 60);
@@ -109,7 +113,7 @@ std::optional<Reply> GrblRail::next_reply(Clock::time_point deadline) {
         try {
             n = m_stream->read_some(buf, sizeof buf, std::min(left, std::chrono::milliseconds(50)));
         } catch (const SerialError& e) {
-            fail(e.disconnected() ? RailError::Kind::Disconnected : RailError::Kind::Timeout, e.what());
+            fail_serial(e);
         }
         m_splitter.feed(std::string_view(buf, n));
     }
@@ -138,11 +142,9 @@ void GrblRail::await_ok(const std::string& line, Clock::time_point deadline, boo
         case Reply::Kind::Ok:
             return;
         case Reply::Kind::Error:
-            fail(RailError::Kind::Rejected, "'" + line + "' answered error:" + std::to_string(r->code) + " (" +
-                                                grbl::error_text(r->code) + ")");
+            fail(RailError::Kind::Rejected, "'" + line + "' answered " + grbl::describe_error(r->code));
         case Reply::Kind::Alarm:
-            fail(RailError::Kind::Alarm, "ALARM:" + std::to_string(r->code) + " (" + grbl::alarm_text(r->code) +
-                                             ") during '" + line + "'");
+            fail(RailError::Kind::Alarm, grbl::describe_alarm(r->code) + " during '" + line + "'");
         case Reply::Kind::Banner:
             fail(RailError::Kind::Protocol, "the controller reset itself during '" + line + "'");
         default:
@@ -161,7 +163,7 @@ grbl::StatusReport GrblRail::query_status(Clock::time_point deadline) {
         if (r->kind == Reply::Kind::Status)
             return r->status;
         if (r->kind == Reply::Kind::Alarm)
-            fail(RailError::Kind::Alarm, "ALARM:" + std::to_string(r->code) + " (" + grbl::alarm_text(r->code) + ")");
+            fail(RailError::Kind::Alarm, grbl::describe_alarm(r->code));
     }
 }
 
@@ -229,8 +231,7 @@ void GrblRail::read_settings() {
         else if (r->kind == Reply::Kind::Ok)
             break;
         else if (r->kind == Reply::Kind::Error)
-            fail(RailError::Kind::Rejected, "'$$' answered error:" + std::to_string(r->code) + " (" +
-                                                grbl::error_text(r->code) + ")");
+            fail(RailError::Kind::Rejected, "'$$' answered " + grbl::describe_error(r->code));
     }
     if (m_settings.empty())
         fail(RailError::Kind::Protocol, "'$$' listed no settings");
@@ -294,16 +295,15 @@ void GrblRail::read_offsets() {
         if (r->kind == Reply::Kind::Ok)
             break;
         if (r->kind == Reply::Kind::Error)
-            fail(RailError::Kind::Rejected, "'$#' answered error:" + std::to_string(r->code));
+            fail(RailError::Kind::Rejected, "'$#' answered " + grbl::describe_error(r->code));
         if (r->kind != Reply::Kind::Message)
             continue;
         auto vec = [&](const char* key, grbl::Vec3& out) {
             const std::string k = std::string(key) + ":";
             if (r->text.rfind(k, 0) != 0)
                 return;
-            // "[G54:0.000,0.000,0.000]" reads as a status field would.
-            if (const auto st = grbl::parse_status("Idle|MPos:" + r->text.substr(k.size())))
-                out = *st->mpos;
+            if (const auto v = grbl::parse_vec3(r->text.substr(k.size())))
+                out = *v;
         };
         vec("G54", g54);
         vec("G92", g92);

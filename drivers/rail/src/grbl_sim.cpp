@@ -185,7 +185,6 @@ struct GrblSim::Model {
     void status_report() {
         std::string r = std::string("<") + name_of(state) + "|";
         const bool mpos = (static_cast<int>(settings[10]) & 1) != 0;
-        const int a = axis();
         double p[3];
         for (int k = 0; k < 3; ++k)
             p[k] = mpos ? pos[k] : pos[k] - wco[k];
@@ -195,7 +194,6 @@ struct GrblSim::Model {
         r += "|FS:" + std::to_string(move && state == SimState::Run ? static_cast<int>(move->feed) : 0) + ",0";
         if (reports++ % 10 == 0)
             r += "|WCO:" + f3(wco[0]) + "," + f3(wco[1]) + "," + f3(wco[2]);
-        (void)a;
         send(r + ">");
     }
 

@@ -69,6 +69,8 @@ struct Reply {
 Reply parse_line(std::string_view line);
 // Parses the inside of a status report "<...>"; nullopt when malformed.
 std::optional<StatusReport> parse_status(std::string_view report);
+// Parses "x,y,z" (or fewer or more axes) as in MPos: and [G54:...].
+std::optional<Vec3> parse_vec3(std::string_view text);
 
 // Splits a byte stream into lines at '\n' or '\r' (either, any mix), drops
 // empty lines, and cuts a line that runs past kMaxLineBytes into a garbage
@@ -92,5 +94,8 @@ private:
 // "unknown" for codes it does not define.
 const char* error_text(int code);
 const char* alarm_text(int code);
+// "error:20 (unsupported or invalid G-code command)", "ALARM:2 (soft limit: ...)".
+std::string describe_error(int code);
+std::string describe_alarm(int code);
 
 } // namespace capwatch::drivers::grbl

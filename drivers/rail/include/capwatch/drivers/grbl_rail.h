@@ -69,6 +69,7 @@ private:
     grbl::StatusReport query_status(Clock::time_point deadline);
     std::optional<double> position_of(const grbl::StatusReport& s) const;
     [[noreturn]] void fail(RailError::Kind kind, const std::string& what) const;
+    [[noreturn]] void fail_serial(const SerialError& e) const; // hang-up: Disconnected, else Timeout
     void note(const std::string& line) const;
     Clock::time_point after(double seconds) const;
 

@@ -2,8 +2,8 @@
 // the simulated GRBL, through each injected fault: it ends recovered, or
 // failed with the reason, the rail stopped and the lights off.
 #include "capwatch/daemon/capture.h"
-#include "capwatch/drivers/grbl_rail.h"
-#include "capwatch/drivers/grbl_sim.h"
+
+#include "grbl_rig.h"
 
 #include <catch2/catch.hpp>
 
@@ -57,28 +57,15 @@ struct Rig {
     RecordingLight light;
     FakeCamera camera{light};
     app::Config config;
-    explicit Rig(GrblSimFaults faults = {}) : sim(sim_options(faults)), rail(make_rail(sim)) {
+    explicit Rig(GrblSimFaults faults = {}) : sim(testing::fast_grbl_sim(faults)), rail(make_rail(sim)) {
         config.rail.settle_s = 0.0;
         config.rail.home_each_scan = true;
         config.rail.park_mm = 30.0;
         config.light.warmup_s = 0.0;
         rail.init();
     }
-    static GrblSim::Options sim_options(GrblSimFaults faults) {
-        GrblSim::Options o;
-        o.speedup = 40.0;
-        o.faults = faults;
-        return o;
-    }
     static GrblRail make_rail(const GrblSim& sim) {
-        RailOptions o;
-        o.port = sim.slave_path();
-        o.banner_timeout_s = 0.6;
-        o.reply_timeout_s = 0.5;
-        o.status_poll_s = 0.02;
-        o.homing_timeout_s = 5.0;
-        const std::string path = o.port;
-        return GrblRail([path] { return std::make_unique<SerialPort>(SerialPort::open(path, 115200)); }, o);
+        return GrblRail(testing::pty_opener(sim.slave_path()), testing::fast_rail_options(sim));
     }
     app::CaptureOutcome capture(const app::CaptureHooks& hooks = {}) {
         return app::capture_scan(rail, camera, light, config, hooks);

@@ -1,8 +1,7 @@
 // The GRBL driver against the simulated GRBL over a real pseudo-terminal:
 // a whole scan, then every injected fault, each ending in the documented
 // state (recovered, or failed with the reason and the rail stopped).
-#include "capwatch/drivers/grbl_rail.h"
-#include "capwatch/drivers/grbl_sim.h"
+#include "grbl_rig.h"
 
 #include <catch2/catch.hpp>
 
@@ -11,31 +10,11 @@
 
 using namespace capwatch::drivers;
 using Catch::Matchers::Contains;
+using capwatch::testing::fast_grbl_sim;
+using capwatch::testing::fast_rail_options;
+using capwatch::testing::pty_opener;
 
 namespace {
-
-constexpr double kSpeedup = 40.0; // simulated seconds per real second
-
-GrblSim::Options sim_options(GrblSimFaults faults = {}) {
-    GrblSim::Options o;
-    o.speedup = kSpeedup;
-    o.faults = faults;
-    return o;
-}
-
-RailOptions rail_options(const GrblSim& sim) {
-    RailOptions o;
-    o.port = sim.slave_path();
-    o.banner_timeout_s = 0.6;
-    o.reply_timeout_s = 0.5;
-    o.status_poll_s = 0.02;
-    o.homing_timeout_s = 5;
-    return o;
-}
-
-GrblRail::StreamOpener opener(const std::string& path) {
-    return [path] { return std::make_unique<SerialPort>(SerialPort::open(path, 115200)); };
-}
 
 struct Rig {
     GrblSim sim;
@@ -46,17 +25,17 @@ struct Rig {
         : sim(make_sim(faults, sim_tweak)), rail(make_rail(sim, log, tweak)) {}
 
     static GrblSim::Options make_sim(GrblSimFaults faults, const std::function<void(GrblSim::Options&)>& tweak) {
-        GrblSim::Options o = sim_options(faults);
+        GrblSim::Options o = fast_grbl_sim(faults);
         if (tweak)
             tweak(o);
         return o;
     }
     static GrblRail make_rail(const GrblSim& sim, std::vector<std::string>& log,
                               const std::function<void(RailOptions&)>& tweak) {
-        RailOptions o = rail_options(sim);
+        RailOptions o = fast_rail_options(sim);
         if (tweak)
             tweak(o);
-        return GrblRail(opener(o.port), o, [&log](const std::string& line) { log.push_back(line); });
+        return GrblRail(pty_opener(o.port), o, [&log](const std::string& line) { log.push_back(line); });
     }
     bool logged(const std::string& text) const {
         for (const auto& l : log)
@@ -304,16 +283,16 @@ TEST_CASE("grbl rail: the configured settings are written when asked", "[rail][p
 }
 
 TEST_CASE("grbl rail: a second driver is refused while one holds the line, and reopening works", "[rail][pty]") {
-    GrblSim sim(sim_options());
-    const RailOptions o = rail_options(sim);
+    GrblSim sim(fast_grbl_sim());
+    const RailOptions o = fast_rail_options(sim);
     {
-        GrblRail first(opener(o.port), o);
+        GrblRail first(pty_opener(o.port), o);
         first.init();
-        GrblRail second(opener(o.port), o);
+        GrblRail second(pty_opener(o.port), o);
         CHECK_THROWS_WITH(second.init(), Contains("in use"));
         first.move_to(60.0);
     }
-    GrblRail again(opener(o.port), o); // the DTR reset on reopen gives a new banner
+    GrblRail again(pty_opener(o.port), o); // the DTR reset on reopen gives a new banner
     again.init();
     again.move_to(120.0);
     CHECK(sim.machine_position_mm() == Approx(-120.0));

@@ -153,6 +153,14 @@ std::string read_file(const fs::path& p) {
     return s.str();
 }
 
+// Writes `body` and a storage section keeping the state in <dir>/<state>.
+fs::path write_config(const fs::path& dir, const std::string& name, const std::string& body,
+                      const std::string& state = "state") {
+    const fs::path file = dir / name;
+    std::ofstream(file) << body << "storage:\n  state_dir: '" << (dir / state).string() << "'\n";
+    return file;
+}
+
 size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
     return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
                                              [&](const std::string& m) { return m.find(text) != std::string::npos; }));
@@ -162,9 +170,7 @@ size_t count_containing(const std::vector<std::string>& messages, const std::str
 
 TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per scan", "[cli][daemon]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
-    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 0.05\nstorage:\n  state_dir: '" << (dir / "state").string()
-                       << "'\n";
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", true);
     const int rc = d.wait(std::chrono::seconds(60));
@@ -193,9 +199,7 @@ TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per sc
 
 TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and never says READY", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
-    std::ofstream(cfg) << "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\nstorage:\n  state_dir: '"
-                       << (dir / "state").string() << "'\n";
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
     const int rc = d.wait(std::chrono::seconds(30));
@@ -211,9 +215,7 @@ TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and neve
 
 TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop timeout", "[cli][daemon]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
-    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 60\nstorage:\n  state_dir: '" << (dir / "state").string()
-                       << "'\n";
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 60\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
@@ -226,12 +228,10 @@ TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop tim
 
 TEST_CASE("capwatchd: a scan that overruns its slot leaves gaps, not a burst of scans", "[cli][daemon]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
     // 17 stops with 0.25 s settle take over 4 s; slots are 3 s apart.
     std::string rig = kRig;
     rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
-    std::ofstream(cfg) << rig << "schedule:\n  interval_min: 0.05\nstorage:\n  state_dir: '" << (dir / "state").string()
-                       << "'\n";
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", false);
     const int rc = d.wait(std::chrono::seconds(60));
@@ -260,9 +260,8 @@ TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][d
 
 TEST_CASE("capwatchd: a door switch on a GPIO chip that is not there stops the start, both named", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
-    std::ofstream(cfg) << kRig << "switches:\n  - name: door\n    chip: gpiochip-capwatch-none\n    line: '12'\n"
-                       << "storage:\n  state_dir: '" << (dir / "state").string() << "'\n";
+    const fs::path cfg = write_config(
+        dir.path(), "rig.yaml", kRig + "switches:\n  - name: door\n    chip: gpiochip-capwatch-none\n    line: '12'\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
     CHECK(d.wait(std::chrono::seconds(20)) == 1);
@@ -274,9 +273,7 @@ TEST_CASE("capwatchd: a door switch on a GPIO chip that is not there stops the s
 
 TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the start", "[cli][daemon][api]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = dir / "rig.yaml";
-    std::ofstream(cfg) << kRig << "schedule:\n  interval_min: 60\nstorage:\n  state_dir: '" << (dir / "state").string()
-                       << "'\n";
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 60\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
@@ -297,10 +294,9 @@ TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the 
     // Another program on the configured port.
     httplib::Server other;
     const int taken = other.bind_to_any_port("127.0.0.1");
-    const fs::path cfg2 = dir / "taken.yaml";
     std::string rig = kRig;
     rig.replace(rig.find("port: 0"), 7, "port: " + std::to_string(taken));
-    std::ofstream(cfg2) << rig << "storage:\n  state_dir: '" << (dir / "state2").string() << "'\n";
+    const fs::path cfg2 = write_config(dir.path(), "taken.yaml", rig, "state2");
     Daemon busy({"--config", cfg2.string(), "--once"}, sock.path(), dir / "busy.txt", false);
     CHECK(busy.wait(std::chrono::seconds(20)) == 1);
     CHECK_THAT(read_file(dir / "busy.txt"), Contains("127.0.0.1:" + std::to_string(taken)) && Contains("in use"));

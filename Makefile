@@ -55,6 +55,7 @@ demo: build
 	@echo "   $(DEMO)/state/                              the daemon's database and exports"
 
 test: build
+	@.ci/install-deps browser
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure
 
 bench: build

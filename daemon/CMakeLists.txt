@@ -20,6 +20,7 @@ add_library(capwatch_app STATIC
   src/scan_daemon.cpp
   src/views.cpp
   src/http_api.cpp
+  src/serve_command.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE
@@ -37,6 +38,13 @@ file(READ ${PROJECT_SOURCE_DIR}/config/sim.yaml CAPWATCH_SIM_YAML)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/config/sim.yaml)
 configure_file(src/embedded_config.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp @ONLY)
 target_sources(capwatch_app PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded_config.cpp)
+
+# The web page is one static file, embedded the same way: nothing to install
+# beside the binary, and no build step for the page itself.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/web/index.html CAPWATCH_INDEX_HTML)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/index.html)
+configure_file(src/embedded_web.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_web.cpp @ONLY)
+target_sources(capwatch_app PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/embedded_web.cpp)
 
 add_executable(capwatch src/main.cpp)
 target_link_libraries(capwatch PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)

@@ -69,4 +69,10 @@ if(NOT CMAKE_CROSSCOMPILING)
                    ${PROJECT_SOURCE_DIR}/systemd/capwatchd.service $<TARGET_FILE:capwatchd>)
   add_test(NAME "package: cmake --install and the .deb"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/package.sh ${PROJECT_BINARY_DIR})
+  # The web page in headless Chromium; skipped (77) where Debian's chromium,
+  # chromium-driver or python3-selenium is missing (Ubuntu 22.04).
+  add_test(NAME "web: page, overlay, cap click and growth chart in headless Chromium"
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/web/page-test.sh ${PROJECT_BINARY_DIR})
+  set_tests_properties("web: page, overlay, cap click and growth chart in headless Chromium"
+                       PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
 endif()

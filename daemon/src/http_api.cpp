@@ -120,7 +120,10 @@ struct ApiServer::Impl {
         });
         server.set_payload_max_length(8 * 1024);
         server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
-            if (req.path != "/healthz" && !opt.token.empty() &&
+            // The page and the health check hold no data: they are served
+            // without the token, and the page asks for it.
+            const bool open_path = req.path == "/healthz" || req.path == "/" || req.path == "/index.html";
+            if (!open_path && !opt.token.empty() &&
                 req.get_header_value("Authorization") != "Bearer " + opt.token) {
                 res.set_header("WWW-Authenticate", "Bearer");
                 send_error(res, 401, "a bearer token is required (Authorization: Bearer <api.token>)");
@@ -148,6 +151,15 @@ struct ApiServer::Impl {
         });
 
         server.Get("/healthz", [](const httplib::Request&, httplib::Response& res) { res.set_content("ok\n", "text/plain"); });
+
+        const auto page = [](const httplib::Request&, httplib::Response& res) {
+            res.set_header("Cache-Control", "no-cache");
+            res.set_header("Content-Security-Policy",
+                           "default-src 'self'; img-src 'self' blob:; script-src 'unsafe-inline'; style-src 'unsafe-inline'");
+            res.set_content(web_page_html(), "text/html; charset=utf-8");
+        };
+        server.Get("/", page);
+        server.Get("/index.html", page);
 
         server.Get("/api/v1/status", guarded([this](const httplib::Request&, httplib::Response& res) {
                        Json j = opt.status ? opt.status() : Json::object();
@@ -178,13 +190,17 @@ struct ApiServer::Impl {
         server.Get(R"(/api/v1/scans/([^/]+)/([^/]+))", guarded([this](const httplib::Request& req, httplib::Response& res) {
                        const std::string id = scan_id_param(req.matches[1]);
                        const std::string name = req.matches[2];
-                       // Three names, nothing built from the request reaches the file system.
-                       static const std::pair<const char*, const char*> kImages[] = {
-                           {"mosaic.png", "image/png"}, {"overlay.jpg", "image/jpeg"}, {"labels.png", "image/png"}};
-                       const auto it = std::find_if(std::begin(kImages), std::end(kImages),
+                       // Four names; nothing built from the request reaches the file system.
+                       static const std::pair<const char*, const char*> kFiles[] = {
+                           {"mosaic.png", "image/png"},
+                           {"overlay.jpg", "image/jpeg"},
+                           {"labels.png", "image/png"},
+                           {"scan.json", "application/json"}};
+                       const auto it = std::find_if(std::begin(kFiles), std::end(kFiles),
                                                     [&](const auto& k) { return name == k.first; });
-                       if (it == std::end(kImages))
-                           throw HttpError{404, "a scan has mosaic.png, overlay.jpg and labels.png, not '" + name + "'"};
+                       if (it == std::end(kFiles))
+                           throw HttpError{404, "a scan has mosaic.png, overlay.jpg, labels.png and scan.json, not '" +
+                                                    name + "'"};
                        std::ifstream in(opt.export_root / id / it->first, std::ios::binary);
                        if (!in)
                            throw HttpError{404, "scan " + id + " has no " + it->first + " (no export, or retention removed it)"};
@@ -285,7 +301,8 @@ struct ApiServer::Impl {
         j["links"] = {{"self", base},
                       {"mosaic", base + "/mosaic.png"},
                       {"overlay", base + "/overlay.jpg"},
-                      {"labels", base + "/labels.png"}};
+                      {"labels", base + "/labels.png"},
+                      {"export", base + "/scan.json"}};
         return j;
     }
 };

@@ -105,6 +105,13 @@ int main(int argc, char** argv) {
     exporter->add_option("--csv", q.csv_dir, "folder for scans.csv, mushrooms.csv, observations.csv, events.csv")
         ->required();
 
+    app::ServeOptions sv;
+    auto* serve = cli.add_subcommand("serve", "the HTTP API and web page over a database, without scanning");
+    serve->add_option("--db", sv.db, "growth database (default: <storage.state_dir>/growth.db)");
+    serve->add_option("--export", sv.exports, "scan export folder (default: <storage.state_dir>/exports)");
+    serve->add_option("--bind", sv.bind, "address to listen on (default: api.bind)");
+    serve->add_option("--port", sv.port, "port (default: api.port; 0: any free port)")->check(CLI::Range(0, 65535));
+
     app::RailCommand rc;
     auto* rail = cli.add_subcommand("rail", "bring-up: drive the rail alone (status, home, move MM, scan)");
     rail->add_option("ACTION", rc.action, "status | home | move | scan (every stop, then park)")
@@ -152,6 +159,8 @@ int main(int argc, char** argv) {
             return app::run_scans(config, q);
         if (*exporter)
             return app::run_export(config, q);
+        if (*serve)
+            return app::run_serve(config, sv);
         if (*rail)
             return app::run_rail(config, rc);
         if (*camera)

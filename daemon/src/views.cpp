@@ -33,6 +33,7 @@ Json history_json(int id, const std::vector<storage::ObservationRow>& rows) {
         list.push_back(observation_json(o));
     const GrowthFigures g = growth_of(rows);
     return {{"id", id},
+            {"target_diameter_mm", ReadinessRule{}.target_diameter_mm},
             {"growth_mm_per_h", g.rate_mm_per_h},
             {"ready", g.ready},
             {"reason", g.reason},

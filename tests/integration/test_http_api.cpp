@@ -53,6 +53,7 @@ void fill(const fs::path& db_file, const fs::path& exports) {
     }
     fs::create_directories(exports / "000003");
     std::ofstream(exports / "000003" / "overlay.jpg", std::ios::binary) << "\xff\xd8\xff fake jpeg";
+    std::ofstream(exports / "000003" / "scan.json") << R"({"format": "capwatch-scan/1", "scan_id": "000003"})";
 }
 
 struct Api {
@@ -105,6 +106,17 @@ TEST_CASE("api: status, scans, mushrooms, history, harvest and metrics answer fr
     REQUIRE(overlay->status == 200);
     CHECK(overlay->get_header_value("Content-Type") == "image/jpeg");
     CHECK(overlay->body.rfind("\xff\xd8\xff", 0) == 0);
+    auto exported = c.Get("/api/v1/scans/000003/scan.json");
+    REQUIRE(exported->status == 200);
+    CHECK(exported->get_header_value("Content-Type") == "application/json");
+    CHECK(nlohmann::json::parse(exported->body)["format"] == "capwatch-scan/1");
+    CHECK(scans[0]["links"]["export"] == "/api/v1/scans/000003/scan.json");
+
+    // The page: one static document that fetches the API (tests/web checks it in Chromium).
+    auto page = c.Get("/");
+    REQUIRE(page->status == 200);
+    CHECK(page->get_header_value("Content-Type") == "text/html; charset=utf-8");
+    CHECK_THAT(page->body, Contains("/api/v1/harvest") && Contains("</html>"));
 
     const auto ready = body(c.Get("/api/v1/mushrooms?state=ready"));
     REQUIRE(ready.size() == 1);
@@ -186,6 +198,8 @@ TEST_CASE("api: a bearer token when one is set, 429 past the rate, a port in use
         c.set_bearer_token_auth("s3cret");
         CHECK(c.Get("/api/v1/status")->status == 200);
         CHECK(api.client().Get("/healthz")->status == 200); // health checks need no token
+        CHECK(api.client().Get("/")->status == 200);        // nor the page, which asks for it
+        CHECK(api.client().Get("/api/v1/scans/000003/scan.json")->status == 401);
     }
     {
         Api api({}, 2.0); // bursts of 4

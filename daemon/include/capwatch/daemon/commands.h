@@ -83,6 +83,18 @@ int run_history(const Config& config, const QueryOptions& options);
 int run_scans(const Config& config, const QueryOptions& options);
 int run_export(const Config& config, const QueryOptions& options);
 
+// The API and web page over a database and export folder, without the
+// scan loop: for a replayed set, or a copy of a rig's state on a laptop.
+// Serves until SIGINT or SIGTERM.
+struct ServeOptions {
+    std::optional<std::filesystem::path> db;       // default: <state_dir>/growth.db
+    std::optional<std::filesystem::path> exports;  // default: <state_dir>/exports
+    std::optional<std::string> bind;               // default: api.bind
+    std::optional<int> port;                       // default: api.port; 0 picks a free one
+};
+
+int run_serve(const Config& config, const ServeOptions& options);
+
 // Bring-up of a new rig: the rail alone.
 struct RailCommand {
     std::string action;                 // status | home | move | scan

@@ -4,12 +4,13 @@
 // (SQLite's WAL lets readers run while the daemon writes) and uses only
 // prepared statements.
 //
+//   GET /                                     the web page (no token needed; it asks)
 //   GET /healthz
 //   GET /metrics                              Prometheus text
 //   GET /api/v1/status
 //   GET /api/v1/scans?limit=&before=          newest first, paged
 //   GET /api/v1/scans/{id}
-//   GET /api/v1/scans/{id}/{mosaic.png|overlay.jpg|labels.png}
+//   GET /api/v1/scans/{id}/{mosaic.png|overlay.jpg|labels.png|scan.json}
 //   GET /api/v1/mushrooms?state=ready|growing|harvested|lost
 //   GET /api/v1/mushrooms/{id}
 //   GET /api/v1/mushrooms/{id}/history[?format=csv]
@@ -34,6 +35,9 @@ struct ApiOptions {
     // The daemon's own state for /api/v1/status and /metrics.
     std::function<nlohmann::ordered_json()> status;
 };
+
+// The web page served at / (daemon/web/index.html, embedded at build time).
+const std::string& web_page_html();
 
 // Whether `bind` only reaches this machine.
 bool is_loopback(const std::string& bind);

@@ -1,0 +1,261 @@
+#!/usr/bin/python3
+"""The web page in real headless Chromium, against `capwatch serve` over a
+database and exports that `capwatch simulate` + `capwatch replay` made.
+
+Checks that the page loads, that the latest overlay shows with one clickable
+outline per cap, that clicking a cap draws its growth chart with exactly the
+points of its history, that the harvest list and the scans table match the
+API, and that a token-protected API makes the page ask for the token.
+
+Usage: page_test.py BUILD_DIR [--report]   (--report: print the load time only)
+Exit 77 (skipped) where Chromium, its driver or Selenium is not installed.
+"""
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+
+SKIP = 77
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+if not (os.path.exists(CHROMEDRIVER) and os.path.exists(CHROMIUM)):
+    print("skipped: Debian's chromium and chromium-driver are not installed (.ci/install-deps browser)")
+    sys.exit(SKIP)
+try:
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+except ImportError:
+    print("skipped: python3-selenium is not installed (.ci/install-deps browser)")
+    sys.exit(SKIP)
+
+# The quarter-resolution camera of tests/support/small_rig.h: a scan in about
+# a second, with the ZED's field of view.
+SMALL_CAMERA = """camera:
+  width: 320
+  height: 180
+  fx: 173.25
+  fy: 173.25
+  cx: 159.5
+  cy: 89.5
+stitch:
+  strip_px: 25
+  mm_per_px: 4.0
+api:
+  requests_per_s: 1000.0   # the test asks for every cap's history
+"""
+
+
+def fail(message):
+    print("FAIL: " + message)
+    sys.exit(1)
+
+
+def check(condition, message):
+    if not condition:
+        fail(message)
+
+
+class Served:
+    """`capwatch serve` on a free port, stopped on exit."""
+
+    def __init__(self, build, config, work):
+        self.proc = subprocess.Popen(
+            [os.path.join(build, "capwatch"), "serve", "--config", config, "--db", os.path.join(work, "growth.db"),
+             "--export", os.path.join(work, "exports"), "--port", "0"],
+            stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        match = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        check(match is not None, "capwatch serve printed no address: %r" % line)
+        self.base = "http://127.0.0.1:%s" % match.group(1)
+
+    def get(self, path, token=None):
+        request = urllib.request.Request(self.base + path)
+        if token:
+            request.add_header("Authorization", "Bearer " + token)
+        with urllib.request.urlopen(request, timeout=10) as r:
+            return json.loads(r.read())
+
+    def close(self):
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
+def browser():
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--disable-gpu", "--window-size=1400,1600"):
+        options.add_argument(arg)
+    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+
+
+def wait_loaded(driver, seconds=20):
+    try:
+        WebDriverWait(driver, seconds).until(
+            lambda d: d.execute_script("return document.body.dataset.loaded === 'yes'"))
+    except Exception:
+        fail("the page did not finish loading; #error says: %r" %
+             driver.execute_script("return document.getElementById('error').textContent"))
+
+
+def make_state(build, work):
+    config = os.path.join(work, "small.yaml")
+    with open(config, "w") as f:
+        f.write(SMALL_CAMERA)
+    run = lambda *args: subprocess.run([os.path.join(build, "capwatch"), *args, "--config", config], check=True,
+                                       stdout=subprocess.DEVNULL)
+    # Late in the flush, so that some caps have reached picking size.
+    run("simulate", "--out", os.path.join(work, "capture"), "--scans", "5", "--start-h", "60", "--seed", "7")
+    run("replay", os.path.join(work, "capture"), "--db", os.path.join(work, "growth.db"), "--export",
+        os.path.join(work, "exports"))
+    return config
+
+
+def check_page(driver, served):
+    started = time.monotonic()
+    driver.get(served.base + "/")
+    wait_loaded(driver)
+    load_ms = driver.execute_script("return Number(document.body.dataset.loadedMs)")
+    print("page loaded (overlay and all tables) in %.0f ms, %.0f ms wall" % (load_ms, 1000 * (time.monotonic() - started)))
+    check(driver.find_element(By.ID, "error").text == "", "the page shows an error")
+
+    # The overlay: the newest scan with one, every cap outlined.
+    scans = served.get("/api/v1/scans?limit=20")
+    latest = next(s for s in scans if s["status"] != "failed")
+    exported = served.get("/api/v1/scans/%s/scan.json" % latest["scan_id"])
+    img = driver.find_element(By.ID, "overlay")
+    check(img.get_attribute("data-scan") == latest["scan_id"],
+          "overlay shows scan %s, not the latest %s" % (img.get_attribute("data-scan"), latest["scan_id"]))
+    natural = driver.execute_script("const i = arguments[0]; return [i.naturalWidth, i.naturalHeight]", img)
+    check(natural[0] > 100 and natural[1] > 100, "the overlay image did not decode: %s" % natural)
+    polygons = driver.find_elements(By.CSS_SELECTOR, "#caps polygon")
+    ids = sorted(int(p.get_attribute("data-id")) for p in polygons)
+    check(ids == sorted(m["id"] for m in exported["mushrooms"]),
+          "%d outlines for %d caps in scan.json" % (len(ids), len(exported["mushrooms"])))
+    check(len(ids) >= 20, "only %d caps on the overlay" % len(ids))
+
+    # Click a long-tracked cap at its centre, with a real mouse event.
+    histories = {m["id"]: served.get("/api/v1/mushrooms/%d/history" % m["id"]) for m in exported["mushrooms"]}
+    raster = exported["raster"]
+    target = None
+    for cap in sorted(exported["mushrooms"], key=lambda m: -len(histories[m["id"]]["observations"])):
+        u = (cap["x_mm"] - raster["x0_mm"]) / raster["mm_per_px_x"] - 0.5
+        v = (cap["y_mm"] - raster["y0_mm"]) / raster["mm_per_px_y"] - 0.5
+        # Client coordinates of that overlay pixel, and what lies on top there.
+        hit = driver.execute_script("""
+            const img = arguments[0], r = img.getBoundingClientRect();
+            const x = r.left + arguments[1] * r.width / img.naturalWidth, y = r.top + arguments[2] * r.height / img.naturalHeight;
+            const e = document.elementFromPoint(x, y);
+            return [x - r.left - r.width / 2, y - r.top - r.height / 2, e && e.dataset ? e.dataset.id : null];""",
+                                    img, u, v)
+        if hit[2] == str(cap["id"]):
+            target = (cap["id"], hit[0], hit[1])
+            break
+    check(target is not None, "no cap centre is clickable on the overlay")
+    cap_id, dx, dy = target
+    driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", img)
+    ActionChains(driver).move_to_element_with_offset(img, int(round(dx)), int(round(dy))).click().perform()
+    WebDriverWait(driver, 10).until(
+        lambda d: d.find_element(By.ID, "chart-box").get_attribute("data-id") == str(cap_id))
+    check_chart(driver, cap_id, histories[cap_id])
+    selected = driver.find_elements(By.CSS_SELECTOR, "#caps polygon.selected")
+    check([p.get_attribute("data-id") for p in selected] == [str(cap_id)], "the clicked cap is not the one marked")
+
+    # The harvest list: the API's ready caps, and a row click shows that cap.
+    harvest = served.get("/api/v1/harvest")["ready"]
+    rows = driver.find_elements(By.CSS_SELECTOR, "#harvest tbody tr")
+    check([r.get_attribute("data-id") for r in rows] == [str(m["id"]) for m in harvest],
+          "harvest list on the page differs from /api/v1/harvest")
+    check(len(harvest) > 0, "no ready caps late in the flush: the test's scenario is wrong")
+    pick = harvest[-1]["id"]
+    rows[-1].click()
+    WebDriverWait(driver, 10).until(lambda d: d.find_element(By.ID, "chart-box").get_attribute("data-id") == str(pick))
+    check_chart(driver, pick, served.get("/api/v1/mushrooms/%d/history" % pick))
+    check(driver.find_element(By.ID, "verdict").text.startswith("ready:"), "a ready cap's verdict is not 'ready'")
+
+    # The last scans with their outcomes.
+    cells = [[c.text for c in r.find_elements(By.TAG_NAME, "td")[:4]]
+             for r in driver.find_elements(By.CSS_SELECTOR, "#scans tbody tr")]
+    check(cells == [[s["scan_id"], s["started_at"], s["status"], str(s["mushrooms"])] for s in scans],
+          "scans table %s differs from /api/v1/scans %s" % (cells, scans))
+    return load_ms
+
+
+def check_chart(driver, cap_id, history):
+    observations = history["observations"]
+    check(len(observations) >= 2, "cap %d has %d observations" % (cap_id, len(observations)))
+    for series in ("diameter", "height"):
+        points = driver.find_elements(By.CSS_SELECTOR, "#chart circle[data-series='%s']" % series)
+        got = [(p.get_attribute("data-scan"), float(p.get_attribute("data-mm"))) for p in points]
+        want = [(o["scan_id"], o[series + "_mm"]) for o in observations]
+        check(len(got) == len(want) and all(g[0] == w[0] and abs(g[1] - w[1]) < 1e-6 for g, w in zip(got, want)),
+              "cap %d %s points %s, history %s" % (cap_id, series, got, want))
+    # Points stand where their values are: a bigger diameter is drawn higher.
+    cy = [float(p.get_attribute("cy")) for p in driver.find_elements(By.CSS_SELECTOR, "#chart circle[data-series='diameter']")]
+    d = [o["diameter_mm"] for o in observations]
+    check(all((d[i] - d[j]) * (cy[j] - cy[i]) >= 0 for i in range(len(d)) for j in range(len(d))),
+          "diameter points are not ordered by value")
+    check(len(driver.find_elements(By.CSS_SELECTOR, "#chart line.target")) == 1, "readiness target not marked")
+    title = driver.find_element(By.ID, "chart-title").text
+    check(title.startswith("Mushroom #%d:" % cap_id), "chart title %r" % title)
+
+
+def check_token(driver, build, work):
+    config = os.path.join(work, "token.yaml")
+    with open(os.path.join(work, "small.yaml")) as f, open(config, "w") as out:
+        out.write(f.read() + "  token: s3cret-token\n")
+    served = Served(build, config, work)
+    try:
+        driver.get(served.base + "/")
+        WebDriverWait(driver, 10).until(lambda d: d.find_element(By.ID, "login").is_displayed())
+        check("token" in driver.find_element(By.ID, "error").text, "no word of the token on a 401")
+        driver.find_element(By.ID, "token").send_keys("s3cret-token\n")
+        wait_loaded(driver)
+        check(len(driver.find_elements(By.CSS_SELECTOR, "#caps polygon")) >= 20, "no outlines with the token")
+    finally:
+        served.close()
+
+
+def main():
+    build = os.path.abspath(sys.argv[1])
+    report = "--report" in sys.argv[2:]
+    work = tempfile.mkdtemp(prefix="capwatch-page-")
+    driver = None
+    served = None
+    try:
+        config = make_state(build, work)
+        served = Served(build, config, work)
+        driver = browser()
+        if report:
+            runs = []
+            for _ in range(5):
+                driver.get("about:blank")
+                driver.get(served.base + "/")
+                wait_loaded(driver)
+                runs.append(driver.execute_script("return Number(document.body.dataset.loadedMs)"))
+            runs.sort()
+            print("web page load (overlay, outlines, tables), 5 runs: median %.0f ms (min %.0f, max %.0f)" %
+                  (runs[2], runs[0], runs[-1]))
+            return
+        check_page(driver, served)
+        served.close()
+        served = None
+        check_token(driver, build, work)
+        print("ok: page, overlay, cap click and chart, harvest list, scans, token prompt")
+    finally:
+        if driver:
+            driver.quit()
+        if served:
+            served.close()
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

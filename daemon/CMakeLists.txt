@@ -21,6 +21,7 @@ add_library(capwatch_app STATIC
   src/views.cpp
   src/http_api.cpp
   src/serve_command.cpp
+  src/ordered_worker.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE

@@ -52,7 +52,7 @@ capwatch_add_test(test_drivers
   LIBS capwatch::drivers)
 capwatch_add_test(test_daemon
   SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp daemon/test_growth.cpp
-          daemon/test_capture.cpp daemon/test_schedule.cpp
+          daemon/test_capture.cpp daemon/test_schedule.cpp daemon/test_ordered_worker.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp

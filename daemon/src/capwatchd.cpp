@@ -111,15 +111,21 @@ int main(int argc, char** argv) {
         return 0;
     }
 
+    StatusBoard board;
+    // Each scan, once stored (on the processing thread): its one log line.
+    const auto on_scan_done = [&notify, &board](const app::ScanSummary& s) {
+        (s.status == "failed" ? spdlog::error("{}", s.line()) : spdlog::info("{}", s.line()));
+        notify.status("last scan " + s.scan_id + " " + s.status + " (" + std::to_string(s.caps) + " caps)");
+        board.set("last_scan_summary", s.line());
+    };
     std::unique_ptr<app::ScanDaemon> daemon;
     try {
-        daemon = std::make_unique<app::ScanDaemon>(config, notify, g_stop);
+        daemon = std::make_unique<app::ScanDaemon>(config, notify, g_stop, on_scan_done);
     } catch (const std::exception& e) {
         spdlog::error("start-up: {}", e.what());
         notify.status(std::string("start-up failed: ") + e.what());
         return 1;
     }
-    StatusBoard board;
     std::unique_ptr<app::ApiServer> api;
     if (config.api.enabled) {
         app::ApiOptions a;
@@ -161,6 +167,7 @@ int main(int argc, char** argv) {
     double next_s = once ? app::wall_clock_s() : app::slot_at_or_after(app::wall_clock_s(), interval_s);
     notify.ready("ready; first scan at " + app::utc_text(next_s));
     board.set("next_scan_at", app::utc_text(next_s));
+    board.set("processing", {{"thread_nice", daemon->processing_nice()}, {"queue_capacity", 2}});
     board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
     spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
                  app::utc_text(next_s));
@@ -175,7 +182,7 @@ int main(int argc, char** argv) {
             if (left <= 0)
                 break;
             std::this_thread::sleep_for(std::chrono::duration<double>(std::min(left, 0.5)));
-            notify.watchdog();
+            daemon->watchdog();
             const double wall1 = app::wall_clock_s(), steady1 = steady_now();
             if (app::wall_clock_jumped(wall0, steady0, wall1, steady1)) {
                 spdlog::warn("the wall clock jumped by {:.0f} s; the next slot follows the new time",
@@ -196,10 +203,8 @@ int main(int argc, char** argv) {
         }
         if (g_stop)
             break;
-        const app::ScanSummary s = daemon->scan(next_s);
-        (s.status == "failed" ? spdlog::error("{}", s.line()) : spdlog::info("{}", s.line()));
-        notify.status("last scan " + s.scan_id + " " + s.status + " (" + std::to_string(s.caps) + " caps)");
-        board.set("last_scan_summary", s.line());
+        const app::CaptureReport s = daemon->scan(next_s);
+        spdlog::debug("scan {} captured ({}): {} frames in {:.1f} s", s.scan_id, s.status, s.frames, s.capture_s);
         ++done;
         if (once || (cycles > 0 && done >= cycles))
             break;
@@ -210,6 +215,9 @@ int main(int argc, char** argv) {
         board.set("next_scan_at", app::utc_text(next_s));
     }
     notify.stopping(g_stop ? "stopping on a signal" : "done");
+    // What was captured is processed and stored before the database closes
+    // (at most the queue's two scans plus one running: seconds on the Jetson).
+    daemon->drain();
     spdlog::info("capwatchd stops after {} scan(s)", done);
     return 0;
 }

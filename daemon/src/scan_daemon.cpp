@@ -57,10 +57,11 @@ std::string ScanSummary::line() const {
     return buf;
 }
 
-ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool>& stop_requested)
+ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool>& stop_requested, ScanDone on_done)
     : m_config(std::move(config)), m_notify(notifier), m_stop(stop_requested), m_db(open_db(m_config)),
       m_hw(std::make_unique<Hardware>(m_config, rail_log())),
-      m_tracker(restored_tracker(m_db, pipeline::TrackConfig{})) {}
+      m_tracker(restored_tracker(m_db, pipeline::TrackConfig{})), m_on_done(std::move(on_done)),
+      m_next_seq(m_db.next_scan_number()) {}
 
 ScanDaemon::~ScanDaemon() = default;
 
@@ -74,7 +75,7 @@ SelfTestResult ScanDaemon::self_test() {
             r.ok = false;
             r.failed.push_back(name + ": " + e.what());
         }
-        m_notify.watchdog();
+        watchdog();
     };
     check("disk", [&] {
         const double bytes = free_bytes(m_config.storage.state_dir);
@@ -132,18 +133,33 @@ void ScanDaemon::reconfigure(Config config) {
 }
 
 void ScanDaemon::record_gap(double slot_s, const std::string& reason) {
-    m_db.record_gap(utc_text(slot_s), slot_s, reason);
     spdlog::warn("slot {} not scanned: {}", utc_text(slot_s), reason);
+    m_worker.submit([this, slot_s, reason] { m_db.record_gap(utc_text(slot_s), slot_s, reason); });
 }
 
-ScanSummary ScanDaemon::scan(double slot_s) {
+void ScanDaemon::drain() { m_worker.drain(); }
+
+void ScanDaemon::watchdog() {
+    const double limit_s = std::max(60.0, 2 * 60.0 * m_config.schedule.interval_min);
+    const double busy_s = m_worker.busy_s();
+    if (busy_s > limit_s) {
+        // No ping: systemd's watchdog restarts a daemon whose processing hangs.
+        if (!m_stall_logged.exchange(true))
+            spdlog::error("processing has run {:.0f} s (over {:.0f} s): watchdog pings held back", busy_s, limit_s);
+        return;
+    }
+    m_stall_logged = false;
+    m_notify.watchdog();
+}
+
+CaptureReport ScanDaemon::scan(double slot_s) {
     if (m_first_slot_s < 0)
         m_first_slot_s = slot_s;
-    ScanSummary sum;
-    const long long seq = m_db.next_scan_number();
-    sum.scan_id = storage::scan_id_of(seq);
+    CaptureReport rep;
+    const long long seq = m_next_seq++;
+    rep.scan_id = storage::scan_id_of(seq);
     storage::ScanInfo info;
-    info.scan_id = sum.scan_id;
+    info.scan_id = rep.scan_id;
     info.started_at = utc_text(std::floor(wall_clock_s())); // whole seconds: the slot, as people read it
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
@@ -158,10 +174,12 @@ ScanSummary ScanDaemon::scan(double slot_s) {
             return s + " is asserted";
         return {};
     };
-    hooks.progress = [this](const std::string&) { m_notify.watchdog(); };
-    const CaptureOutcome cap = capture_scan(m_hw->rail(), m_hw->camera(), m_hw->light(), m_config, hooks);
-    sum.capture_s = cap.seconds;
-    sum.frames = cap.frames.size();
+    hooks.progress = [this](const std::string&) { watchdog(); };
+    CaptureOutcome cap = capture_scan(m_hw->rail(), m_hw->camera(), m_hw->light(), m_config, hooks);
+    rep.status = cap.status;
+    rep.reason = cap.reason;
+    rep.capture_s = cap.seconds;
+    rep.frames = cap.frames.size();
     for (size_t i = 0; i < cap.frames.size(); ++i) {
         storage::FrameInfo fi;
         fi.index = static_cast<int>(i);
@@ -169,33 +187,55 @@ ScanSummary ScanDaemon::scan(double slot_s) {
         fi.captured_at = cap.frames[i].captured_at;
         info.frames.push_back(fi);
     }
+    const bool failed = cap.status == "failed";
+    const std::string captured_at = utc_text(wall_clock_s());
+    // The frames go to the processing thread with a copy of the config they
+    // were taken under (a SIGHUP may change ours meanwhile).
+    rep.queue_wait_s = m_worker.submit(
+        [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
+            const ScanSummary sum = process(config, std::move(info), std::move(cap), captured_at);
+            if (m_on_done)
+                m_on_done(sum);
+        });
+    if (rep.queue_wait_s > 1.0)
+        spdlog::warn("the scan loop waited {:.1f} s for processing to catch up", rep.queue_wait_s);
+
+    if (!failed) {
+        m_failures_in_a_row = 0;
+    } else if (++m_failures_in_a_row >= m_config.schedule.reinit_after_failures && !m_stop) {
+        spdlog::warn("{} failed scans in a row: re-initialising the drivers", m_failures_in_a_row);
+        try {
+            rebuild_drivers();
+            m_failures_in_a_row = 0;
+        } catch (const std::exception& e) {
+            spdlog::error("drivers could not be re-initialised: {}", e.what());
+        }
+    }
+    return rep;
+}
+
+ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
+                                const std::string& captured_at) {
+    ScanSummary sum;
+    sum.scan_id = info.scan_id;
+    sum.capture_s = cap.seconds;
+    sum.frames = cap.frames.size();
     if (cap.status == "failed") {
         sum.status = "failed";
         sum.reason = cap.reason;
-        store_failed_scan(m_db, info, utc_text(wall_clock_s()), cap.reason, m_config);
-        if (++m_failures_in_a_row >= m_config.schedule.reinit_after_failures && !m_stop) {
-            spdlog::warn("{} failed scans in a row: re-initialising the drivers", m_failures_in_a_row);
-            try {
-                rebuild_drivers();
-                m_failures_in_a_row = 0;
-            } catch (const std::exception& e) {
-                spdlog::error("drivers could not be re-initialised: {}", e.what());
-            }
-        }
+        store_failed_scan(m_db, info, captured_at, cap.reason, config);
         return sum;
     }
-    m_failures_in_a_row = 0;
     std::vector<storage::FrameImages> images;
     for (const CapturedFrame& f : cap.frames)
         images.push_back({f.frame->bgr, f.frame->depth});
-    const storage::CaptureInfo ci = capture_info(m_config, "capwatchd");
+    cap.frames.clear(); // the images above hold what is needed
+    const storage::CaptureInfo ci = capture_info(config, "capwatchd");
     const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
-    m_notify.watchdog();
-    const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), m_config, 0.0,
+    const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
                                          &m_tracker);
-    m_notify.watchdog();
     const auto t_store = std::chrono::steady_clock::now();
-    sum.caps = store_processed_scan(m_db, info, p, m_config, m_config.storage.export_root(), cap.reason);
+    sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
     sum.events = p.track.events.size();
     const storage::ScanExport& e = p.exported;

@@ -20,6 +20,7 @@
 #include <thread>
 
 #include <fcntl.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/un.h>
 #include <sys/wait.h>
@@ -288,6 +289,9 @@ TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the 
     CHECK(st["self_test"]["ok"] == true);
     CHECK(st.contains("next_scan_at"));
     CHECK(st["disk_free_bytes"].get<double>() > 0);
+    // Processing runs on its own thread, 10 nice steps below the scan loop
+    // (which inherits ours).
+    CHECK(st["processing"]["thread_nice"].get<int>() == std::min(19, ::getpriority(PRIO_PROCESS, 0) + 10));
     ::kill(d.pid, SIGTERM);
     CHECK(d.wait(std::chrono::seconds(10)) == 0);
 

@@ -1,18 +1,24 @@
 #pragma once
 // capwatchd's work: the boot self-test, then one scan per slot. A scan is
-// capture (capture.h) -> stitch -> segment -> track -> store (one
-// transaction) -> export. A device failure stores the scan as failed with
-// the reason and the daemon carries on; after `reinit_after_failures`
-// failures in a row the drivers are built and initialised again.
+// capture (capture.h) on the caller's thread, then stitch -> segment ->
+// track -> store (one transaction) -> export on a processing thread of
+// lower priority (ordered_worker.h), so a slow step never holds up the rail.
+// Every database write goes through that thread, in order. A device failure
+// stores the scan as failed with the reason and the daemon carries on;
+// after `reinit_after_failures` failures in a row the drivers are built and
+// initialised again.
 
 #include "capwatch/daemon/capture.h"
 #include "capwatch/daemon/config.h"
 #include "capwatch/daemon/hardware.h"
 #include "capwatch/daemon/notify.h"
+#include "capwatch/daemon/ordered_worker.h"
 #include "capwatch/pipeline/track.h"
+#include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 
 #include <atomic>
+#include <functional>
 #include <filesystem>
 #include <memory>
 #include <string>
@@ -29,6 +35,15 @@ struct SelfTestResult {
     std::string summary() const;
 };
 
+// What the scan loop learns at once: the capture's outcome.
+struct CaptureReport {
+    std::string scan_id, status, reason; // status: ok | partial | failed
+    size_t frames = 0;
+    double capture_s = 0;
+    double queue_wait_s = 0; // how long the loop waited for room in the processing queue
+};
+
+// A scan once processed and stored (or stored as failed).
 struct ScanSummary {
     std::string scan_id, status, reason;
     size_t frames = 0, caps = 0, events = 0;
@@ -38,31 +53,47 @@ struct ScanSummary {
 
 class ScanDaemon {
 public:
+    // Called on the processing thread once a scan is stored.
+    using ScanDone = std::function<void(const ScanSummary&)>;
+
     // Opens (creating, migrating) the database and builds the drivers.
     // Throws on a config the drivers refuse (unknown backend, missing GPIO).
-    ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool>& stop_requested);
-    ~ScanDaemon();
+    ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool>& stop_requested, ScanDone on_done = {});
+    ~ScanDaemon(); // processes and stores what was captured, then closes
 
     SelfTestResult self_test();
-    // Scans now for the slot at `slot_s` (wall seconds).
-    ScanSummary scan(double slot_s);
+    // Captures the slot at `slot_s` (wall seconds) now and queues its
+    // processing; returns when the rail is parked and the lights are off.
+    CaptureReport scan(double slot_s);
     void record_gap(double slot_s, const std::string& reason);
+    // Waits until every captured scan is stored.
+    void drain();
+    // A watchdog ping, held back while processing is stuck: a scan that
+    // takes longer than two intervals (at least a minute) to process.
+    void watchdog();
     // A new config (SIGHUP): the drivers are rebuilt with it.
     void reconfigure(Config config);
     const Config& config() const { return m_config; }
-    storage::GrowthDb& db() { return m_db; }
+    // The processing thread's nice value.
+    int processing_nice() const { return m_worker.nice_value(); }
 
 private:
     void rebuild_drivers();
+    // On the processing thread.
+    ScanSummary process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at);
 
     Config m_config;
     Notifier& m_notify;
     const std::atomic<bool>& m_stop;
     storage::GrowthDb m_db;
     std::unique_ptr<Hardware> m_hw;
-    pipeline::Tracker m_tracker;
+    pipeline::Tracker m_tracker; // the processing thread's
+    ScanDone m_on_done;
+    long long m_next_seq;        // the scan loop's: numbers are given at capture
     int m_failures_in_a_row = 0;
     double m_first_slot_s = -1;
+    std::atomic<bool> m_stall_logged{false};
+    OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };
 
 } // namespace capwatch::app

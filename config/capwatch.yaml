@@ -98,6 +98,14 @@ schedule:
 
 storage:
   state_dir: /var/lib/capwatch
+  min_free_mb: 500.0          # the boot self-test fails below it; retention keeps above it
+  raw_frames:                 # each scan's frames, for re-processing after an upgrade or a bad day
+    keep: true
+    max_age_h: 24.0           # about 40 MB a scan, 5.7 GB a day: a day at most
+    max_mb: 4000.0
+  exports:                    # mosaics, overlays, labels.png, scan.json (the database is kept forever)
+    max_age_h: 2160.0         # 90 days
+    max_mb: 20000.0
 
 api:
   enabled: true

@@ -69,3 +69,11 @@ schedule:
 
 storage:
   state_dir: capwatch-state   # relative paths are taken from the working directory
+  min_free_mb: 200.0          # the boot self-test fails below it; retention keeps above it
+  raw_frames:                 # each scan's frames as a capture set under <state_dir>/raw
+    keep: false
+    max_age_h: 24.0           # about 40 MB a scan, 5.7 GB a day
+    max_mb: 4000.0
+  exports:                    # mosaics, overlays, labels.png, scan.json (the database is kept forever)
+    max_age_h: 2160.0         # 90 days
+    max_mb: 20000.0

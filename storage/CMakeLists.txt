@@ -6,6 +6,7 @@ add_library(capwatch_storage STATIC
   src/image_files.cpp
   src/scan_export.cpp
   src/growth_db.cpp
+  src/retention.cpp
 )
 target_include_directories(capwatch_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(capwatch_storage

@@ -39,7 +39,7 @@ endfunction()
 
 capwatch_add_test(test_storage
   SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp storage/test_scan_export.cpp
-          storage/test_growth_db.cpp
+          storage/test_growth_db.cpp storage/test_retention.cpp
   LIBS capwatch::storage nlohmann_json::nlohmann_json SQLite::SQLite3)
 capwatch_add_test(test_pipeline
   SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp

@@ -103,16 +103,9 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
         info.started_at = utc_text(started);
         std::vector<storage::FrameImages> images(scan.frames.size());
         for (size_t i = 0; i < scan.frames.size(); ++i) {
-            char name[32];
-            storage::FrameInfo fi;
-            fi.index = static_cast<int>(i);
-            fi.rail_mm = scan.frames[i].rail_mm;
-            fi.captured_at = utc_text(started + 1.25 + kSimSecondsPerStop * static_cast<double>(i));
-            std::snprintf(name, sizeof name, "%02zu.rgb.png", i);
-            fi.rgb = name;
-            std::snprintf(name, sizeof name, "%02zu.depth.png", i);
-            fi.depth = name;
-            info.frames.push_back(fi);
+            info.frames.push_back(storage::frame_info(
+                static_cast<int>(i), scan.frames[i].rail_mm,
+                utc_text(started + 1.25 + kSimSecondsPerStop * static_cast<double>(i))));
             images[i] = {scan.frames[i].image.rgb, scan.frames[i].image.depth};
         }
         writer.write_scan(info, images, simulator.ground_truth(scan, previous_h));

@@ -189,6 +189,20 @@ Config parse_config(const std::string& text, const std::string& source_name) {
     if (auto m = root.optional_map("storage")) {
         c.storage.state_dir = m->string("state_dir", c.storage.state_dir.string());
         c.storage.min_free_mb = m->number("min_free_mb", 0.0, 1e7, c.storage.min_free_mb);
+        const auto tier = [](const YamlMap& t, RetentionConfig r) {
+            r.max_age_h = t.number("max_age_h", 0.0, 1e6, r.max_age_h);
+            r.max_mb = t.number("max_mb", 0.0, 1e9, r.max_mb);
+            return r;
+        };
+        if (auto t = m->optional_map("raw_frames")) {
+            c.storage.keep_raw_frames = t->boolean("keep", c.storage.keep_raw_frames);
+            c.storage.raw_frames = tier(*t, c.storage.raw_frames);
+            t->reject_unknown_keys();
+        }
+        if (auto t = m->optional_map("exports")) {
+            c.storage.exports = tier(*t, c.storage.exports);
+            t->reject_unknown_keys();
+        }
         m->reject_unknown_keys();
     }
     if (auto m = root.optional_map("api")) {

@@ -5,6 +5,7 @@
 #include "capwatch/daemon/scan_store.h"
 #include "capwatch/daemon/time_text.h"
 #include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/retention.h"
 
 #include <spdlog/spdlog.h>
 
@@ -180,13 +181,8 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.reason = cap.reason;
     rep.capture_s = cap.seconds;
     rep.frames = cap.frames.size();
-    for (size_t i = 0; i < cap.frames.size(); ++i) {
-        storage::FrameInfo fi;
-        fi.index = static_cast<int>(i);
-        fi.rail_mm = cap.frames[i].rail_mm;
-        fi.captured_at = cap.frames[i].captured_at;
-        info.frames.push_back(fi);
-    }
+    for (size_t i = 0; i < cap.frames.size(); ++i)
+        info.frames.push_back(storage::frame_info(static_cast<int>(i), cap.frames[i].rail_mm, cap.frames[i].captured_at));
     const bool failed = cap.status == "failed";
     const std::string captured_at = utc_text(wall_clock_s());
     // The frames go to the processing thread with a copy of the config they
@@ -220,17 +216,20 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     sum.scan_id = info.scan_id;
     sum.capture_s = cap.seconds;
     sum.frames = cap.frames.size();
-    if (cap.status == "failed") {
-        sum.status = "failed";
-        sum.reason = cap.reason;
-        store_failed_scan(m_db, info, captured_at, cap.reason, config);
-        return sum;
-    }
     std::vector<storage::FrameImages> images;
     for (const CapturedFrame& f : cap.frames)
         images.push_back({f.frame->bgr, f.frame->depth});
     cap.frames.clear(); // the images above hold what is needed
     const storage::CaptureInfo ci = capture_info(config, "capwatchd");
+    if (cap.status == "failed") {
+        sum.status = "failed";
+        sum.reason = cap.reason;
+        store_failed_scan(m_db, info, captured_at, cap.reason, config);
+        // The frames a failed scan got are the ones worth looking at.
+        keep_files(config, ci, info, images);
+        return sum;
+    }
+    const std::vector<storage::FrameImages> raw = images; // shares the pixels
     const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
     const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
                                          &m_tracker);
@@ -244,7 +243,34 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     sum.track_ms = e.timing("track");
     sum.status = cap.status == "partial" || !e.warnings.empty() ? "partial" : "ok";
     sum.reason = cap.reason;
+    keep_files(config, ci, info, raw);
     return sum;
+}
+
+void ScanDaemon::keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
+                            const std::vector<storage::FrameImages>& frames) {
+    if (config.storage.keep_raw_frames && !frames.empty()) {
+        try {
+            if (!m_raw_writer || m_raw_writer->root() != config.storage.raw_root())
+                m_raw_writer = storage::CaptureSetWriter::open_or_create(config.storage.raw_root(), ci);
+            m_raw_writer->write_scan(info, frames, std::nullopt);
+        } catch (const std::exception& e) {
+            m_raw_writer.reset();
+            spdlog::warn("raw frames of scan {} not kept: {}", info.scan_id, e.what());
+        }
+    }
+    const auto mb = [](double v) { return static_cast<std::uintmax_t>(v * 1e6); };
+    const std::vector<storage::RetentionTier> tiers = {
+        {"raw frames", config.storage.raw_root() / "scans", config.storage.raw_frames.max_age_h * 3600.0,
+         mb(config.storage.raw_frames.max_mb)},
+        {"exports", config.storage.export_root(), config.storage.exports.max_age_h * 3600.0,
+         mb(config.storage.exports.max_mb)},
+    };
+    const fs::path state_dir = config.storage.state_dir;
+    const storage::RetentionReport r = storage::apply_retention(
+        tiers, fs::file_time_type::clock::now(), [&] { return free_bytes(state_dir); }, config.storage.min_free_mb * 1e6);
+    if (const std::string line = r.summary(); !line.empty())
+        (r.free_space_short ? spdlog::warn("retention: {}", line) : spdlog::info("retention: {}", line));
 }
 
 } // namespace capwatch::app

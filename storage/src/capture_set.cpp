@@ -266,6 +266,30 @@ CaptureSetWriter CaptureSetWriter::create(const fs::path& dir, const CaptureInfo
     return CaptureSetWriter(dir, info);
 }
 
+FrameInfo frame_info(int index, double rail_mm, std::string captured_at) {
+    FrameInfo fi;
+    fi.index = index;
+    fi.rail_mm = rail_mm;
+    fi.captured_at = std::move(captured_at);
+    char name[32];
+    std::snprintf(name, sizeof name, "%02d.rgb.png", index);
+    fi.rgb = name;
+    std::snprintf(name, sizeof name, "%02d.depth.png", index);
+    fi.depth = name;
+    return fi;
+}
+
+CaptureSetWriter CaptureSetWriter::open_or_create(const fs::path& dir, const CaptureInfo& info) {
+    std::error_code ec;
+    if (!fs::exists(dir / "capture.yaml", ec))
+        return create(dir, info);
+    const CaptureSet existing = CaptureSet::open(dir);
+    if (capture_yaml(existing.info()) != capture_yaml(info))
+        throw IoError((dir / "capture.yaml").string() +
+                      ": this capture set was taken with another camera or bed; move the folder away to start a new one");
+    return CaptureSetWriter(dir, info);
+}
+
 void CaptureSetWriter::write_scan(const ScanInfo& scan, const std::vector<FrameImages>& frames,
                                   const std::optional<GroundTruth>& ground_truth) const {
     if (!is_scan_id(scan.scan_id))

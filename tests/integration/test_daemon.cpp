@@ -1,5 +1,6 @@
 // capwatchd as systemd runs it: its own process, the simulated rig, and a
 // test socket in NOTIFY_SOCKET that receives what systemd would.
+#include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 
 #include <httplib.h>
@@ -154,11 +155,12 @@ std::string read_file(const fs::path& p) {
     return s.str();
 }
 
-// Writes `body` and a storage section keeping the state in <dir>/<state>.
+// Writes `body` and a storage section keeping the state in <dir>/<state>,
+// with `storage_lines` (indented) added to it.
 fs::path write_config(const fs::path& dir, const std::string& name, const std::string& body,
-                      const std::string& state = "state") {
+                      const std::string& state = "state", const std::string& storage_lines = "") {
     const fs::path file = dir / name;
-    std::ofstream(file) << body << "storage:\n  state_dir: '" << (dir / state).string() << "'\n";
+    std::ofstream(file) << body << "storage:\n  state_dir: '" << (dir / state).string() << "'\n" << storage_lines;
     return file;
 }
 
@@ -243,6 +245,39 @@ TEST_CASE("capwatchd: a scan that overruns its slot leaves gaps, not a burst of 
     const auto gaps = db.gaps();
     REQUIRE(gaps.size() >= 1);
     CHECK_THAT(gaps[0].reason, Contains("scan 000001 was still running"));
+}
+
+TEST_CASE("capwatchd keeps raw frames as a capture set and holds exports to their budget, the database whole", "[cli][daemon]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n", "state",
+                                      "  raw_frames:\n    keep: true\n  exports:\n    max_mb: 0.001\n");
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "3"}, sock.path(), dir / "log.txt", false);
+    const int rc = d.wait(std::chrono::seconds(90));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    REQUIRE(rc == 0);
+    // The raw frames read back as a capture set (capture-format.md) that
+    // `capwatch replay` could run again.
+    const auto raw = capwatch::storage::CaptureSet::open(dir / "state" / "raw");
+    REQUIRE(raw.scan_ids() == std::vector<std::string>{"000001", "000002", "000003"});
+    const auto scan = raw.read_scan("000002");
+    REQUIRE(scan.frames.size() == 17);
+    CHECK(scan.frames[1].rail_mm == Approx(60.0));
+    const auto frame = raw.load_frame(scan, 16);
+    CHECK(frame.rgb.cols == 320);
+    CHECK(frame.depth.rows == 180);
+    // A 1 kB budget keeps only the newest export; the database keeps every scan.
+    CHECK_FALSE(fs::exists(dir / "state" / "exports" / "000001"));
+    CHECK_FALSE(fs::exists(dir / "state" / "exports" / "000002"));
+    CHECK(fs::is_regular_file(dir / "state" / "exports" / "000003" / "overlay.jpg"));
+    CHECK_THAT(log, Contains("retention: exports: removed 1 scan folder(s)"));
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    CHECK(db.scans().size() == 3);
+    size_t longest = 0;
+    for (const auto& m : db.mushrooms())
+        longest = std::max(longest, db.history(m.id).size());
+    CHECK(longest == 3); // observations of the removed exports' scans are all there
 }
 
 TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][daemon][bad-input]") {

@@ -114,11 +114,23 @@ struct ScheduleConfig {
     int reinit_after_failures = 3;      // consecutive failed scans before the drivers are re-initialised
 };
 
+// How long one tier of files beside the database is kept (0: no limit).
+struct RetentionConfig {
+    double max_age_h = 0;
+    double max_mb = 0;
+};
+
 struct StorageConfig {
     std::filesystem::path state_dir = "capwatch-state";
-    double min_free_mb = 200.0;         // the self-test fails below this much free space in state_dir
+    // The self-test fails below this much free space in state_dir; while
+    // scanning, retention removes raw frames, then old exports, to stay above.
+    double min_free_mb = 200.0;
+    bool keep_raw_frames = false;       // each scan's camera frames, as a capture set under raw/
+    RetentionConfig raw_frames{24.0, 4000.0};
+    RetentionConfig exports{24.0 * 90, 20000.0}; // mosaics, overlays, labels, scan.json
     std::filesystem::path db_file() const { return state_dir / "growth.db"; }
     std::filesystem::path export_root() const { return state_dir / "exports"; }
+    std::filesystem::path raw_root() const { return state_dir / "raw"; }
 };
 
 struct ApiConfig {

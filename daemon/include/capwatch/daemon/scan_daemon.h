@@ -21,6 +21,7 @@
 #include <functional>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -81,13 +82,17 @@ private:
     void rebuild_drivers();
     // On the processing thread.
     ScanSummary process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at);
+    // Raw frames (when kept), then retention of the files beside the database.
+    void keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
+                    const std::vector<storage::FrameImages>& frames);
 
     Config m_config;
     Notifier& m_notify;
     const std::atomic<bool>& m_stop;
     storage::GrowthDb m_db;
     std::unique_ptr<Hardware> m_hw;
-    pipeline::Tracker m_tracker; // the processing thread's
+    pipeline::Tracker m_tracker; // the processing thread's, as is the raw writer
+    std::optional<storage::CaptureSetWriter> m_raw_writer;
     ScanDone m_on_done;
     long long m_next_seq;        // the scan loop's: numbers are given at capture
     int m_failures_in_a_row = 0;

@@ -46,6 +46,9 @@ struct FrameInfo {
     std::string depth;
 };
 
+// A frame entry with the usual file names, NN.rgb.png and NN.depth.png.
+FrameInfo frame_info(int index, double rail_mm, std::string captured_at);
+
 struct ScanInfo {
     std::string scan_id;      // zero-padded decimal
     std::string started_at;   // ISO 8601 UTC
@@ -107,6 +110,10 @@ class CaptureSetWriter {
 public:
     // Creates <dir>/capture.yaml; fails if `dir` already holds a capture set.
     static CaptureSetWriter create(const std::filesystem::path& dir, const CaptureInfo& info);
+    // Adds to the capture set in `dir` when its capture.yaml says what `info`
+    // says (same camera and bed); creates one when there is none. Throws
+    // IoError naming the file when the set there was taken otherwise.
+    static CaptureSetWriter open_or_create(const std::filesystem::path& dir, const CaptureInfo& info);
 
     // Writes one scan folder whole. `frames[i]` belongs to `scan.frames[i]`.
     void write_scan(const ScanInfo& scan, const std::vector<FrameImages>& frames,

@@ -1,0 +1,124 @@
+#include "capwatch/storage/retention.h"
+
+#include "capwatch/storage/capture_set.h"
+
+#include <algorithm>
+#include <cstdio>
+
+namespace capwatch::storage {
+namespace fs = std::filesystem;
+
+namespace {
+
+struct ScanFolder {
+    long long seq;
+    fs::path path;
+    fs::file_time_type mtime;
+    std::uintmax_t bytes;
+};
+
+// Oldest (lowest scan number) first: numbers only grow, clocks may jump.
+std::vector<ScanFolder> scan_folders(const fs::path& root) {
+    std::vector<ScanFolder> out;
+    std::error_code ec;
+    for (const auto& entry : fs::directory_iterator(root, ec)) {
+        const std::string name = entry.path().filename().string();
+        if (!entry.is_directory(ec) || !is_scan_id(name))
+            continue;
+        out.push_back({std::stoll(name), entry.path(), fs::last_write_time(entry.path(), ec), folder_bytes(entry.path())});
+    }
+    std::sort(out.begin(), out.end(), [](const ScanFolder& a, const ScanFolder& b) { return a.seq < b.seq; });
+    return out;
+}
+
+bool remove_folder(const ScanFolder& f, TierReport& r) {
+    std::error_code ec;
+    fs::remove_all(f.path, ec);
+    if (ec)
+        return false;
+    ++r.removed;
+    r.removed_bytes += f.bytes;
+    return true;
+}
+
+} // namespace
+
+std::uintmax_t folder_bytes(const fs::path& dir) {
+    std::uintmax_t total = 0;
+    std::error_code ec;
+    for (auto it = fs::recursive_directory_iterator(dir, fs::directory_options::skip_permission_denied, ec);
+         !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+        std::error_code fec;
+        if (it->is_regular_file(fec)) {
+            const auto n = it->file_size(fec);
+            if (!fec)
+                total += n;
+        }
+    }
+    return total;
+}
+
+RetentionReport apply_retention(const std::vector<RetentionTier>& tiers, fs::file_time_type now,
+                                const std::function<double()>& free_bytes, double min_free_bytes) {
+    RetentionReport report;
+    std::vector<std::vector<ScanFolder>> kept(tiers.size());
+    for (size_t t = 0; t < tiers.size(); ++t) {
+        const RetentionTier& tier = tiers[t];
+        TierReport r;
+        r.name = tier.name;
+        std::vector<ScanFolder> folders = scan_folders(tier.root);
+        std::uintmax_t total = 0;
+        for (const auto& f : folders)
+            total += f.bytes;
+        for (size_t i = 0; i < folders.size(); ++i) {
+            const ScanFolder& f = folders[i];
+            // The newest stays whatever the limits: it is the one people look at.
+            if (i + 1 == folders.size()) {
+                kept[t].push_back(f);
+                break;
+            }
+            const double age_s = std::chrono::duration<double>(now - f.mtime).count();
+            const bool too_old = tier.max_age_s > 0 && age_s > tier.max_age_s;
+            const bool over_budget = tier.max_bytes > 0 && total > tier.max_bytes;
+            if ((too_old || over_budget) && remove_folder(f, r)) {
+                total -= f.bytes;
+                continue;
+            }
+            kept[t].push_back(f);
+        }
+        report.tiers.push_back(r);
+    }
+    // The floor: the oldest raw frames first, then the next tier, each tier
+    // keeping its newest folder.
+    if (min_free_bytes > 0 && free_bytes) {
+        for (size_t t = 0; t < tiers.size() && free_bytes() < min_free_bytes; ++t)
+            for (size_t i = 0; i + 1 < kept[t].size() && free_bytes() < min_free_bytes; ++i)
+                if (remove_folder(kept[t][i], report.tiers[t]))
+                    kept[t][i].path.clear(); // gone: not counted as kept below
+        report.free_space_short = free_bytes() < min_free_bytes;
+    }
+    for (size_t t = 0; t < tiers.size(); ++t)
+        for (const ScanFolder& f : kept[t])
+            if (!f.path.empty()) {
+                ++report.tiers[t].kept;
+                report.tiers[t].kept_bytes += f.bytes;
+            }
+    return report;
+}
+
+std::string RetentionReport::summary() const {
+    std::string s;
+    for (const TierReport& t : tiers) {
+        if (t.removed == 0)
+            continue;
+        char b[200];
+        std::snprintf(b, sizeof b, "%s%s: removed %zu scan folder(s), %.1f MB; %zu kept, %.1f MB", s.empty() ? "" : "; ",
+                      t.name.c_str(), t.removed, t.removed_bytes / 1e6, t.kept, t.kept_bytes / 1e6);
+        s += b;
+    }
+    if (free_space_short)
+        s += std::string(s.empty() ? "" : "; ") + "free space still under the floor";
+    return s;
+}
+
+} // namespace capwatch::storage

@@ -118,6 +118,11 @@ SelfTestResult ScanDaemon::self_test() {
         drivers::check_frame(*f, m_config.camera.width, m_config.camera.height, m_hw->camera().describe());
         return m_hw->camera().describe();
     });
+    try {
+        m_db.record_self_test({utc_text(wall_clock_s()), r.ok, r.passed, r.failed, CAPWATCH_VERSION});
+    } catch (const std::exception& e) {
+        spdlog::error("self-test not recorded in the database: {}", e.what());
+    }
     return r;
 }
 

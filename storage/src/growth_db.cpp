@@ -83,6 +83,18 @@ const char* const kMigrations[] = {
     );
     CREATE INDEX gaps_by_time ON gaps(slot_s);
     )sql",
+    // v4: each boot self-test with what passed and what failed, so a
+    // restart loop is visible in the database, not only in the journal.
+    R"sql(
+    CREATE TABLE self_tests (
+      id        INTEGER PRIMARY KEY,
+      at        TEXT NOT NULL,
+      ok        INTEGER NOT NULL CHECK (ok IN (0, 1)),
+      passed    TEXT NOT NULL,
+      failed    TEXT NOT NULL,
+      version   TEXT NOT NULL
+    );
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
@@ -543,6 +555,47 @@ std::vector<GapRow> GrowthDb::gaps(int last) const {
     std::vector<GapRow> out;
     while (s.step())
         out.push_back({s.text(0), s.text(1)});
+    return out;
+}
+
+namespace {
+
+std::string joined_lines(const std::vector<std::string>& lines) {
+    std::string s;
+    for (const auto& l : lines)
+        s += (s.empty() ? "" : "\n") + l;
+    return s;
+}
+
+std::vector<std::string> split_lines(const std::string& text) {
+    std::vector<std::string> out;
+    size_t start = 0;
+    while (start < text.size()) {
+        const size_t end = std::min(text.find('\n', start), text.size());
+        out.push_back(text.substr(start, end - start));
+        start = end + 1;
+    }
+    return out;
+}
+
+} // namespace
+
+void GrowthDb::record_self_test(const SelfTestRow& row) {
+    Statement s(m_handle->db, "INSERT INTO self_tests (at, ok, passed, failed, version) VALUES (?, ?, ?, ?, ?)", m_file);
+    s.bind(1, row.at).bind(2, int64_t(row.ok ? 1 : 0)).bind(3, joined_lines(row.passed)).bind(4, joined_lines(row.failed));
+    s.bind(5, row.version);
+    s.run();
+}
+
+std::vector<SelfTestRow> GrowthDb::self_tests(int last) const {
+    Statement s(m_handle->db,
+                "SELECT * FROM (SELECT at, ok, passed, failed, version, id FROM self_tests ORDER BY id DESC LIMIT ?) "
+                "ORDER BY 6",
+                m_file);
+    s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
+    std::vector<SelfTestRow> out;
+    while (s.step())
+        out.push_back({s.text(0), s.integer(1) != 0, split_lines(s.text(2)), split_lines(s.text(3)), s.text(4)});
     return out;
 }
 

@@ -214,6 +214,14 @@ TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and neve
     const std::vector<std::string> m = sock.drain();
     CHECK(count_containing(m, "READY=1") == 0);
     CHECK(count_containing(m, "STATUS=self-test failed") == 1);
+    // The database holds the failed self-test with its reason.
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    const auto tests = db.self_tests();
+    REQUIRE(tests.size() == 1);
+    CHECK_FALSE(tests[0].ok);
+    REQUIRE(tests[0].failed.size() == 1);
+    CHECK_THAT(tests[0].failed[0], Contains("rail") && Contains("/dev/ttyCAPWATCH-none"));
+    CHECK_THAT(tests[0].passed.front(), Contains("disk"));
 }
 
 TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop timeout", "[cli][daemon]") {

@@ -57,6 +57,24 @@ void raw_exec(const fs::path& file, const std::string& sql) {
 
 } // namespace
 
+TEST_CASE("growth db: self-tests round-trip, newest last", "[db]") {
+    TempDir dir("db");
+    GrowthDb db = GrowthDb::open(dir / "growth.db");
+    CHECK(db.self_tests().empty());
+    db.record_self_test({"2025-03-18T08:00:00Z", false, {"disk (900 MB free)", "database"}, {"rail: no banner"}, "0.1.0"});
+    db.record_self_test({"2025-03-18T08:01:00Z", true, {"disk (900 MB free)", "rail", "camera"}, {}, "0.1.0"});
+    const auto all = db.self_tests();
+    REQUIRE(all.size() == 2);
+    CHECK_FALSE(all[0].ok);
+    CHECK(all[0].passed == std::vector<std::string>{"disk (900 MB free)", "database"});
+    CHECK(all[0].failed == std::vector<std::string>{"rail: no banner"});
+    CHECK(all[1].ok);
+    CHECK(all[1].failed.empty());
+    const auto last = db.self_tests(1);
+    REQUIRE(last.size() == 1);
+    CHECK(last[0].at == "2025-03-18T08:01:00Z");
+}
+
 TEST_CASE("growth db: scans, observations and histories round-trip", "[db]") {
     TempDir dir("db");
     const fs::path file = dir / "growth.db";

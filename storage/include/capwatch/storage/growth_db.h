@@ -37,7 +37,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 3;
+inline constexpr int kGrowthDbVersion = 4;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -110,6 +110,14 @@ struct GapRow {
     std::string slot_at, reason;
 };
 
+// One boot self-test of capwatchd.
+struct SelfTestRow {
+    std::string at;                          // ISO 8601 UTC
+    bool ok = false;
+    std::vector<std::string> passed, failed; // one line per check
+    std::string version;                     // capwatch's
+};
+
 class GrowthDb {
 public:
     // Opens (creating and migrating when writable) the database at `file`.
@@ -146,6 +154,8 @@ public:
     // A schedule slot that was not scanned, and why.
     void record_gap(const std::string& slot_at, double slot_s, const std::string& reason);
     std::vector<GapRow> gaps(int last = 0) const;  // all when 0, newest last
+    void record_self_test(const SelfTestRow& row);
+    std::vector<SelfTestRow> self_tests(int last = 0) const; // all when 0, newest last
     // The sequence number the next scan takes (one past the highest scan_id).
     long long next_scan_number() const;
     // Caps the file at `pages` database pages, so a write past it fails as

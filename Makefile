@@ -1,6 +1,7 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
 #   make demo    simulate a few scans, stitch, segment, score and track them; run capwatchd on the simulator
+#                for 24 sped-up cycles, then the harvest list and one history (SERVE=1: keep it running)
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -11,6 +12,8 @@ CROSS     ?= build-aarch64
 SYSROOT   ?= $(CURDIR)/build/sysroot-arm64
 JOBS      ?= $(shell nproc)
 DEMO      ?= $(CURDIR)/demo
+DEMO_CYCLES ?= 24
+SERVE     ?= 0
 CMAKE_ARGS ?=
 
 .PHONY: all deps configure build demo test bench cross cross-deps cross-test clean
@@ -42,24 +45,43 @@ demo: build
 	@$(BUILD)/capwatch replay $(DEMO)/capture --db $(DEMO)/growth.db --export $(DEMO)/tracked
 	@$(BUILD)/capwatch mushrooms --db $(DEMO)/growth.db --state ready | head -6
 	@echo
-	@echo "== running the daemon, capwatchd, on the simulated rig: 3 scans, one per 12 s slot"
-	@$(BUILD)/capwatchd --config config/demo.yaml --cycles 3
-	@$(BUILD)/capwatch scans --db $(DEMO)/state/growth.db
+	@echo "== running the daemon, capwatchd, on the simulated rig: $(DEMO_CYCLES) scans, one per 6 s slot (10 bed minutes each)"
+	@$(BUILD)/capwatchd --config config/demo.yaml --cycles $(DEMO_CYCLES)
+	@$(BUILD)/capwatch scans --db $(DEMO)/state/growth.db --last 5
+	@echo
+	@echo "== the harvest list, in the order along the rail"
+	@$(BUILD)/capwatch harvest --db $(DEMO)/state/growth.db | tail -8
+	@echo
+	@id=$$($(BUILD)/capwatch harvest --db $(DEMO)/state/growth.db --csv | sed -n 2p | cut -d, -f1); \
+	  [ -n "$$id" ] || id=$$($(BUILD)/capwatch mushrooms --db $(DEMO)/state/growth.db --csv | sed -n 2p | cut -d, -f1); \
+	  echo "== mushroom $$id, scan by scan (build/capwatch history $$id --db $(DEMO)/state/growth.db)"; \
+	  $(BUILD)/capwatch history $$id --db $(DEMO)/state/growth.db
 	@echo
 	@echo "== done. Look at:"
 	@echo "   $(DEMO)/capture/scans/000001/08.rgb.png   a camera frame (and 08.depth.png, 0.1 mm units)"
 	@echo "   $(DEMO)/exports/000001/overlay.jpg        every cap found, outlined, with its id"
 	@echo "   $(DEMO)/exports/000001/scan.json          each cap's position, size, height, flatness"
 	@echo "   $(DEMO)/mosaic/000001/mosaic.depth.png    the bed's heights seen straight from above"
-	@echo "   build/capwatch history ID --db $(DEMO)/growth.db   one mushroom's growth, scan by scan"
 	@echo "   $(DEMO)/state/                              the daemon's database and exports"
+ifeq ($(SERVE),1)
+	@echo
+	@echo "== capwatchd keeps scanning; open http://127.0.0.1:8080/ (Ctrl-C stops it)"
+	@$(BUILD)/capwatchd --config config/demo.yaml
+else
+	@echo "   make demo SERVE=1                           keeps capwatchd running: the web page on http://127.0.0.1:8080/"
+	@echo "   build/capwatch serve --db $(DEMO)/state/growth.db --export $(DEMO)/state/exports   the page without scanning"
+endif
 
 test: build
 	@.ci/install-deps browser
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure
 
+# A year-sized database (52,560 scans) and a simulated day of capwatchd
+# (144 cycles) take about half an hour together; BENCH_ARGS overrides them.
+BENCH_ARGS ?= --simulate-128 --db-scans 52560 --daemon-cycles 144
 bench: build
-	@$(BUILD)/capwatch-bench --simulate-128 --db-scans 10000
+	@$(BUILD)/capwatch-bench $(BENCH_ARGS)
+	@tests/web/page-test.sh $(BUILD) --report || true
 
 cross-deps:
 	@.ci/install-deps host lib cross

@@ -6,12 +6,15 @@
 #include "capwatch/daemon/convert.h"
 #include "capwatch/daemon/evaluate.h"
 #include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/http_api.h"
 #include "capwatch/storage/growth_db.h"
 #include "capwatch/daemon/process_scan.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/stitch_check.h"
 
 #include <CLI/CLI.hpp>
+#include <httplib.h>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <spdlog/spdlog.h>
 
@@ -20,9 +23,12 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <numeric>
 #include <thread>
 
+#include <fcntl.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 using namespace capwatch;
@@ -157,8 +163,19 @@ void bench_database(int max_scans) {
     storage::GrowthDb db = storage::GrowthDb::open(file);
     constexpr int kCaps = 300, kLife = 288;
     std::printf("growth database (300 caps a scan, 10 min apart, 2-day lives; medians of 20):\n");
-    std::printf("  %10s %12s %10s %12s %12s %12s\n", "scans", "observations", "file MB", "insert ms", "history ms",
-                "ready ms");
+    // The API over the same file, as a picker or the page asks it: one
+    // keep-alive client, the history of a live mushroom over HTTP.
+    app::ApiOptions api_options;
+    api_options.port = 0;
+    api_options.requests_per_s = 1e6;
+    api_options.db_file = file;
+    api_options.export_root = fs::temp_directory_path();
+    app::ApiServer api(api_options);
+    api.start();
+    httplib::Client client("127.0.0.1", api.port());
+    client.set_keep_alive(true);
+    std::printf("  %10s %12s %10s %12s %12s %12s %14s\n", "scans", "observations", "file MB", "insert ms", "history ms",
+                "ready ms", "API history ms");
     int stored = 0;
     auto store = [&](int k) {
         storage::ScanRecord rec;
@@ -192,12 +209,12 @@ void bench_database(int max_scans) {
         }
         db.store_scan(rec, obs, {}, states);
     };
-    for (const int target : {1000, 3000, 10000, 30000}) {
+    for (const int target : {1000, 3000, 10000, 30000, 52560}) {
         if (target > max_scans)
             break;
         while (stored < target - 20)
             store(++stored);
-        std::vector<double> insert_ms, history_ms, ready_ms;
+        std::vector<double> insert_ms, history_ms, ready_ms, api_ms;
         while (stored < target)
             insert_ms.push_back(time_ms([&] { store(++stored); }));
         for (int r = 0; r < 20; ++r) {
@@ -205,12 +222,18 @@ void bench_database(int max_scans) {
             const int id = 1 + ((stored + i * kLife / kCaps) / kLife) * kCaps + i;
             history_ms.push_back(time_ms([&] { (void)app::growth_of(db.history(id)); }));
             ready_ms.push_back(time_ms([&] { (void)db.mushrooms(std::string("ready")); }));
+            const std::string path = "/api/v1/mushrooms/" + std::to_string(id) + "/history";
+            api_ms.push_back(time_ms([&] {
+                const auto reply = client.Get(path);
+                if (!reply || reply->status != 200)
+                    throw std::runtime_error("bench: GET " + path + " failed");
+            }));
         }
         const double mb = static_cast<double>(fs::file_size(file) + (fs::exists(file.string() + "-wal")
                                                                           ? fs::file_size(file.string() + "-wal")
                                                                           : 0)) / 1e6;
-        std::printf("  %10d %12ld %10.1f %12.2f %12.3f %12.2f\n", stored, db.observation_count(), mb,
-                    median(insert_ms), median(history_ms), median(ready_ms));
+        std::printf("  %10d %12ld %10.1f %12.2f %12.3f %12.2f %14.2f\n", stored, db.observation_count(), mb,
+                    median(insert_ms), median(history_ms), median(ready_ms), median(api_ms));
         std::fflush(stdout);
     }
     const double per_obs = static_cast<double>(fs::file_size(file)) / static_cast<double>(db.observation_count());
@@ -218,6 +241,109 @@ void bench_database(int max_scans) {
                 per_obs * 52560.0 * kCaps / 1e9);
     for (const char* suffix : {"", "-wal", "-shm"})
         fs::remove(file.string() + suffix);
+}
+
+// /proc/<pid>/status fields in kB (VmRSS, VmHWM); -1 when gone.
+long proc_status_kb(pid_t pid, const std::string& field) {
+    std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+    std::string line;
+    while (std::getline(in, line))
+        if (line.rfind(field + ":", 0) == 0)
+            return std::stol(line.substr(field.size() + 1));
+    return -1;
+}
+
+long open_fds(pid_t pid) {
+    std::error_code ec;
+    long n = 0;
+    for (auto it = std::filesystem::directory_iterator("/proc/" + std::to_string(pid) + "/fd", ec);
+         !ec && it != std::filesystem::directory_iterator(); it.increment(ec))
+        ++n;
+    return ec ? -1 : n;
+}
+
+// The real capwatchd on the simulated rig for `cycles` sped-up 10-minute
+// slots (a simulated day is 144), sampled from outside once a second: RSS,
+// its peak, open file descriptors, and scans stored; then each scan's
+// processing time from the database.
+void bench_daemon(int cycles) {
+    namespace fs = std::filesystem;
+    const fs::path exe = fs::read_symlink("/proc/self/exe").parent_path() / "capwatchd";
+    const fs::path dir = fs::temp_directory_path() / ("capwatch-bench-daemon-" + std::to_string(::getpid()));
+    fs::create_directories(dir);
+    const fs::path config = dir / "bench.yaml", log = dir / "capwatchd.log";
+    std::ofstream(config) << "rail:\n  sim_speedup: 100.0\n  settle_s: 0.05\nlight:\n  warmup_s: 0.0\n"
+                             "schedule:\n  interval_min: 0.1\nsimulator:\n  start_h: 30.0\n  bed_time_scale: 100.0\n"
+                             "api:\n  port: 0\nstorage:\n  state_dir: '"
+                          << (dir / "state").string() << "'\n";
+    const pid_t pid = ::fork();
+    if (pid == 0) {
+        const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+        ::dup2(fd, 1);
+        ::dup2(fd, 2);
+        const std::string n = std::to_string(cycles);
+        ::execl(exe.c_str(), exe.c_str(), "--config", config.c_str(), "--cycles", n.c_str(), static_cast<char*>(nullptr));
+        ::_exit(127);
+    }
+    struct Sample {
+        double t_s;
+        long rss_kb, hwm_kb, fds, scans;
+    };
+    std::vector<Sample> samples;
+    const auto t0 = Clock::now();
+    int status = 0;
+    std::printf("capwatchd on the simulated rig, %d cycles (6 s slots, 10 bed minutes each; log %s):\n", cycles,
+                log.c_str());
+    std::fflush(stdout);
+    while (::waitpid(pid, &status, WNOHANG) == 0) {
+        Sample smp{std::chrono::duration<double>(Clock::now() - t0).count(), proc_status_kb(pid, "VmRSS"),
+                   proc_status_kb(pid, "VmHWM"), open_fds(pid), 0};
+        try {
+            for (const auto& [outcome, n] : storage::GrowthDb::open(dir / "state" / "growth.db", true).counts("scans"))
+                smp.scans += static_cast<long>(n);
+        } catch (const std::exception&) {
+            smp.scans = 0; // not created yet
+        }
+        if (smp.rss_kb > 0)
+            samples.push_back(smp);
+        std::this_thread::sleep_for(std::chrono::seconds(1));
+    }
+    const double wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    const storage::GrowthDb db = storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    const auto scans = db.scans();
+    std::vector<double> total_ms;
+    long failed = 0;
+    for (const auto& sc : scans) {
+        failed += sc.status == "failed";
+        const auto t = nlohmann::json::parse(sc.timing_json, nullptr, false);
+        if (t.is_object() && t.contains("total"))
+            total_ms.push_back(t["total"].get<double>());
+    }
+    // "After the first hour": from the sample where 6 scans were stored on.
+    const auto hour = std::find_if(samples.begin(), samples.end(), [](const Sample& x) { return x.scans >= 6; });
+    long peak_kb = 0;
+    for (const Sample& x : samples)
+        peak_kb = std::max(peak_kb, x.hwm_kb);
+    std::printf("  exit %d after %.0f s; %zu of %d scans stored (%ld failed), %zu gaps\n",
+                WIFEXITED(status) ? WEXITSTATUS(status) : -1, wall_s, scans.size(), cycles, failed, db.gaps().size());
+    if (hour != samples.end() && !samples.empty()) {
+        const Sample& end = samples.back();
+        long max_after = 0;
+        for (auto it = hour; it != samples.end(); ++it)
+            max_after = std::max(max_after, it->rss_kb);
+        std::printf("  peak RSS %.0f MB (target <= 400); RSS at 1 h %.0f MB, at the end %.0f MB (%+.1f %%), highest "
+                    "after 1 h %.0f MB (%+.1f %%; target <= +5 %%)\n",
+                    peak_kb / 1024.0, hour->rss_kb / 1024.0, end.rss_kb / 1024.0,
+                    100.0 * (end.rss_kb - hour->rss_kb) / hour->rss_kb, max_after / 1024.0,
+                    100.0 * (max_after - hour->rss_kb) / hour->rss_kb);
+        std::printf("  open file descriptors: %ld at 1 h, %ld at the end\n", hour->fds, end.fds);
+    }
+    std::printf("  processing per scan (stitch + segment + track + store, on the low-priority thread): median %.0f ms, "
+                "p95 %.0f ms, max %.0f ms\n",
+                median(total_ms), percentile(total_ms, 0.95),
+                total_ms.empty() ? 0.0 : *std::max_element(total_ms.begin(), total_ms.end()));
+    std::error_code ec;
+    fs::remove_all(dir, ec);
 }
 
 } // namespace
@@ -235,6 +361,11 @@ int main(int argc, char** argv) {
     int db_scans = 0;
     cli.add_option("--db-scans", db_scans, "also fill a growth database to this many scans (10000: ~1 min)")
         ->check(CLI::Range(0, 1000000));
+    int daemon_cycles = 0;
+    cli.add_option("--daemon-cycles", daemon_cycles, "also run capwatchd for N sped-up cycles (144: a day, ~15 min)")
+        ->check(CLI::Range(0, 100000));
+    bool only_daemon = false;
+    cli.add_flag("--daemon-only", only_daemon, "only the capwatchd run (and the database, when asked)");
     CLI11_PARSE(cli, argc, argv);
     spdlog::set_level(spdlog::level::warn);
 
@@ -243,6 +374,8 @@ int main(int argc, char** argv) {
     const pipeline::BedRegion region = app::to_pipeline(app::capture_info(config, "").bed);
 
     std::printf("capwatch-bench: medians of %d runs after one warm-up; OpenCV on one thread\n\n", runs);
+    if (only_daemon)
+        scenarios.clear();
     for (const std::string& name : scenarios) {
         config.simulator.scenario = name;
         // Seed 1001 was used while tuning the stitcher; figures come from one
@@ -305,6 +438,8 @@ int main(int argc, char** argv) {
 
     if (db_scans > 0)
         bench_database(db_scans);
+    if (daemon_cycles > 0)
+        bench_daemon(daemon_cycles);
 
     if (full_simulation) {
         const auto dir = std::filesystem::temp_directory_path() / ("capwatch-bench-sim-" + std::to_string(::getpid()));

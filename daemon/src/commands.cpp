@@ -257,12 +257,17 @@ int run_eval(const Config&, const EvalOptions& opt) {
     if (exported.empty())
         throw storage::FormatError(opt.exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
     EvalSummary summary;
+    // Tracking is scored only where the exports were tracked (replay, the
+    // daemon): `capwatch segment` numbers each scan's caps afresh.
+    bool tracked = true;
     for (const std::string& id : exported) {
         if (!set.has_ground_truth(id))
             throw storage::FormatError((set.scan_dir(id) / "gt").string() +
                                        ": no ground truth for exported scan " + id);
         const storage::GroundTruth truth = set.read_ground_truth(id);
         const storage::ScanExport prediction = storage::read_scan_export(opt.exports / id);
+        tracked = tracked && std::any_of(prediction.timing_ms.begin(), prediction.timing_ms.end(),
+                                         [](const auto& t) { return t.first == "track"; });
         summary.add(score_scan(truth, prediction, opt.ignore_area_mm2));
     }
 
@@ -286,7 +291,7 @@ int run_eval(const Config&, const EvalOptions& opt) {
         j["height_bias_mm"] = mean_of(summary.height_error_mm);
         j["centroid_mae_mm"] = EvalSummary::mae(summary.centroid_error_mm);
         j["centroid_median_mm"] = median_abs(summary.centroid_error_mm);
-        if (summary.scans.size() > 1) {
+        if (summary.scans.size() > 1 && tracked) {
             const TrackingFigures t = summary.tracking();
             j["tracking"] = {{"truth_tracks", t.truth_tracks},
                              {"consistent_tracks", t.consistent_tracks},
@@ -329,7 +334,9 @@ int run_eval(const Config&, const EvalOptions& opt) {
                 mean_of(summary.height_error_mm));
     std::printf("  %-22s MAE %6.2f mm  (median %.2f mm)\n", "cap centre", EvalSummary::mae(summary.centroid_error_mm),
                 median_abs(summary.centroid_error_mm));
-    if (summary.scans.size() > 1) {
+    if (summary.scans.size() > 1 && !tracked)
+        std::printf("\n  tracking: not scored, these exports are untracked (capwatch replay writes tracked ones)\n");
+    if (summary.scans.size() > 1 && tracked) {
         const TrackingFigures t = summary.tracking();
         std::printf("\n  tracking over %zu scans: %ld mushrooms, consistency %.4f (%ld), IDF1 %.4f, %ld id switches\n",
                     summary.scans.size(), t.truth_tracks, t.consistency(), t.consistent_tracks, t.idf1, t.id_switches);

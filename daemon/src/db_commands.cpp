@@ -150,6 +150,29 @@ int run_mushrooms(const Config& config, const QueryOptions& opt) {
     return 0;
 }
 
+int run_harvest(const Config& config, const QueryOptions& opt) {
+    const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
+    const auto ready = harvest_order(db.mushrooms(std::string("ready")));
+    if (opt.format == OutputFormat::Json) {
+        std::printf("%s\n", harvest_json(ready).dump(2).c_str());
+        return 0;
+    }
+    if (opt.format == OutputFormat::Csv)
+        std::printf("%s\n", kHarvestCsvHeader);
+    else
+        std::printf("%6s  %8s  %8s  %8s  %7s  %s\n", "id", "x mm", "y mm", "diam mm", "ht mm", "last seen");
+    for (const auto& m : ready) {
+        if (opt.format == OutputFormat::Csv)
+            std::printf("%s\n", harvest_csv(m).c_str());
+        else
+            std::printf("%6d  %8.1f  %8.1f  %8.1f  %7.1f  %s\n", m.id, m.x_mm, m.y_mm, m.diameter_mm, m.height_mm,
+                        m.last_seen.c_str());
+    }
+    if (opt.format == OutputFormat::Table)
+        std::printf("%zu ready, in the order along the rail (bed mm)\n", ready.size());
+    return 0;
+}
+
 int run_history(const Config& config, const QueryOptions& opt) {
     const storage::GrowthDb db = storage::GrowthDb::open(db_path(config, opt.db), true);
     const auto rows = db.history(opt.id);

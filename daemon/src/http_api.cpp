@@ -252,20 +252,7 @@ struct ApiServer::Impl {
 
         server.Get("/api/v1/harvest", guarded([this](const httplib::Request&, httplib::Response& res) {
                        const storage::GrowthDb d = db();
-                       auto ready = d.mushrooms(std::string("ready"));
-                       // In the order a picker on the rail meets them: along the rail, then across.
-                       std::sort(ready.begin(), ready.end(), [](const auto& a, const auto& b) {
-                           return a.y_mm != b.y_mm ? a.y_mm < b.y_mm : a.x_mm < b.x_mm;
-                       });
-                       Json list = Json::array();
-                       for (const auto& m : ready)
-                           list.push_back({{"id", m.id},
-                                           {"x_mm", m.x_mm},
-                                           {"y_mm", m.y_mm},
-                                           {"diameter_mm", m.diameter_mm},
-                                           {"height_mm", m.height_mm},
-                                           {"last_seen", m.last_seen}});
-                       send_json(res, Json{{"coordinates", "bed mm (capture-format.md)"}, {"ready", list}});
+                       send_json(res, harvest_json(harvest_order(d.mushrooms(std::string("ready")))));
                    }));
 
         server.Get("/metrics", guarded([this](const httplib::Request&, httplib::Response& res) {

@@ -96,6 +96,8 @@ int main(int argc, char** argv) {
     auto* history = cli.add_subcommand("history", "every observation of one mushroom");
     add_query(history);
     history->add_option("ID", q.id, "mushroom id")->required()->check(CLI::Range(1, 1 << 30));
+    auto* harvest = cli.add_subcommand("harvest", "the ready mushrooms in the order along the rail, in bed mm");
+    add_query(harvest);
     auto* scans = cli.add_subcommand("scans", "the stored scans");
     add_query(scans);
     scans->add_option("--last", q.last, "only the last N")->check(CLI::Range(1, 1 << 30));
@@ -155,6 +157,8 @@ int main(int argc, char** argv) {
             return app::run_mushrooms(config, q);
         if (*history)
             return app::run_history(config, q);
+        if (*harvest)
+            return app::run_harvest(config, q);
         if (*scans)
             return app::run_scans(config, q);
         if (*exporter)

@@ -33,6 +33,26 @@ drivers::RailLog rail_log() {
 
 } // namespace
 
+namespace {
+
+// Another process holding the database (a sqlite3 shell, a backup) gets
+// three busy timeouts, 15 s, before a scan is given up.
+template <class F>
+void with_lock_retries(const std::string& scan_id, F&& store) {
+    for (int attempt = 1;; ++attempt) {
+        try {
+            store();
+            return;
+        } catch (const storage::DbLocked& e) {
+            if (attempt == 3)
+                throw;
+            spdlog::warn("scan {}: {}; trying again", scan_id, e.what());
+        }
+    }
+}
+
+} // namespace
+
 double free_bytes(const fs::path& dir) {
     struct statvfs st {};
     if (::statvfs(dir.c_str(), &st) != 0)
@@ -140,7 +160,15 @@ void ScanDaemon::reconfigure(Config config) {
 
 void ScanDaemon::record_gap(double slot_s, const std::string& reason) {
     spdlog::warn("slot {} not scanned: {}", utc_text(slot_s), reason);
-    m_worker.submit([this, slot_s, reason] { m_db.record_gap(utc_text(slot_s), slot_s, reason); });
+    const double bed_s = bed_clock_s(slot_s);
+    m_worker.submit([this, bed_s, reason] { m_db.record_gap(utc_text(bed_s), bed_s, reason); });
+}
+
+double ScanDaemon::bed_clock_s(double wall_s) const {
+    const double scale = m_config.simulator.bed_time_scale;
+    if (m_config.camera.backend != "sim" || scale == 1.0 || m_first_slot_s < 0)
+        return wall_s;
+    return m_first_slot_s + (wall_s - m_first_slot_s) * scale;
 }
 
 void ScanDaemon::drain() { m_worker.drain(); }
@@ -166,7 +194,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.scan_id = storage::scan_id_of(seq);
     storage::ScanInfo info;
     info.scan_id = rep.scan_id;
-    info.started_at = utc_text(std::floor(wall_clock_s())); // whole seconds: the slot, as people read it
+    info.started_at = utc_text(std::floor(bed_clock_s(wall_clock_s()))); // whole seconds, as people read it
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
                      m_config.simulator.start_h +
@@ -186,15 +214,33 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.reason = cap.reason;
     rep.capture_s = cap.seconds;
     rep.frames = cap.frames.size();
-    for (size_t i = 0; i < cap.frames.size(); ++i)
-        info.frames.push_back(storage::frame_info(static_cast<int>(i), cap.frames[i].rail_mm, cap.frames[i].captured_at));
+    for (size_t i = 0; i < cap.frames.size(); ++i) {
+        const double wall_s = std::chrono::duration<double>(cap.frames[i].frame->wall_time.time_since_epoch()).count();
+        info.frames.push_back(
+            storage::frame_info(static_cast<int>(i), cap.frames[i].rail_mm, utc_text(bed_clock_s(wall_s))));
+    }
     const bool failed = cap.status == "failed";
-    const std::string captured_at = utc_text(wall_clock_s());
+    const std::string captured_at = utc_text(bed_clock_s(wall_clock_s()));
     // The frames go to the processing thread with a copy of the config they
     // were taken under (a SIGHUP may change ours meanwhile).
     rep.queue_wait_s = m_worker.submit(
         [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
-            const ScanSummary sum = process(config, std::move(info), std::move(cap), captured_at);
+            ScanSummary sum;
+            const std::string scan_id = info.scan_id;
+            try {
+                sum = process(config, std::move(info), std::move(cap), captured_at);
+            } catch (const std::exception& e) {
+                // Not stored (the database locked for 15 s, a full disk): the
+                // daemon goes on, and the tracker restarts from what is stored.
+                sum.scan_id = scan_id;
+                sum.status = "failed";
+                sum.reason = std::string("not stored: ") + e.what();
+                try {
+                    m_tracker = restored_tracker(m_db, pipeline::TrackConfig{});
+                } catch (const std::exception& again) {
+                    spdlog::error("tracker not restored: {}", again.what());
+                }
+            }
             if (m_on_done)
                 m_on_done(sum);
         });
@@ -229,7 +275,7 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     if (cap.status == "failed") {
         sum.status = "failed";
         sum.reason = cap.reason;
-        store_failed_scan(m_db, info, captured_at, cap.reason, config);
+        with_lock_retries(info.scan_id, [&] { store_failed_scan(m_db, info, captured_at, cap.reason, config); });
         // The frames a failed scan got are the ones worth looking at.
         keep_files(config, ci, info, images);
         return sum;
@@ -239,7 +285,9 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
                                          &m_tracker);
     const auto t_store = std::chrono::steady_clock::now();
-    sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
+    with_lock_retries(info.scan_id, [&] {
+        sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
+    });
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
     sum.events = p.track.events.size();
     const storage::ScanExport& e = p.exported;

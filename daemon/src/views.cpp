@@ -2,6 +2,7 @@
 
 #include "capwatch/storage/scan_export.h"
 
+#include <algorithm>
 #include <cstdio>
 
 namespace capwatch::app {
@@ -63,6 +64,32 @@ std::string observation_csv(const storage::ObservationRow& o) {
     char buf[256];
     std::snprintf(buf, sizeof buf, "%s,%s,%.1f,%.1f,%.1f,%.1f,%.1f,%.0f,%.3f", o.scan_id.c_str(), o.started_at.c_str(),
                   o.x_mm, o.y_mm, o.diameter_mm, o.feret_mm, o.height_mm, o.area_mm2, o.flatness);
+    return buf;
+}
+
+std::vector<storage::MushroomRow> harvest_order(std::vector<storage::MushroomRow> ready) {
+    std::sort(ready.begin(), ready.end(), [](const auto& a, const auto& b) {
+        return a.y_mm != b.y_mm ? a.y_mm < b.y_mm : a.x_mm < b.x_mm;
+    });
+    return ready;
+}
+
+Json harvest_json(const std::vector<storage::MushroomRow>& ordered) {
+    Json list = Json::array();
+    for (const auto& m : ordered)
+        list.push_back({{"id", m.id},
+                        {"x_mm", m.x_mm},
+                        {"y_mm", m.y_mm},
+                        {"diameter_mm", m.diameter_mm},
+                        {"height_mm", m.height_mm},
+                        {"last_seen", m.last_seen}});
+    return Json{{"coordinates", "bed mm (capture-format.md)"}, {"ready", list}};
+}
+
+std::string harvest_csv(const storage::MushroomRow& m) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%d,%.1f,%.1f,%.1f,%.1f,%s", m.id, m.x_mm, m.y_mm, m.diameter_mm, m.height_mm,
+                  m.last_seen.c_str());
     return buf;
 }
 

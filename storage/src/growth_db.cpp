@@ -113,6 +113,16 @@ struct GrowthDb::Handle {
 namespace {
 
 // A prepared statement, finalised on every path.
+// A lock held by another process is its own error: it names the likely
+// cause, and the daemon may try again rather than give up on a scan.
+[[noreturn]] void throw_db_error(sqlite3* db, const fs::path& file, const std::string& text) {
+    const int code = sqlite3_errcode(db) & 0xff;
+    if (code == SQLITE_BUSY || code == SQLITE_LOCKED)
+        throw DbLocked(file.string() + ": locked by another process for over 5 s (" + text +
+                       "); is another capwatchd or a sqlite3 shell holding it?");
+    throw DbError(file.string() + ": " + text);
+}
+
 class Statement {
 public:
     Statement(sqlite3* db, const char* sql, const fs::path& file) : m_db(db), m_file(file) {
@@ -175,9 +185,7 @@ private:
             fail("bind");
         return *this;
     }
-    [[noreturn]] void fail(const char* what) const {
-        throw DbError(m_file.string() + ": " + what + ": " + sqlite3_errmsg(m_db));
-    }
+    [[noreturn]] void fail(const char* what) const { throw_db_error(m_db, m_file, std::string(what) + ": " + sqlite3_errmsg(m_db)); }
     sqlite3* m_db;
     sqlite3_stmt* m_stmt = nullptr;
     const fs::path& m_file;
@@ -194,7 +202,7 @@ void GrowthDb::exec(const char* sql) const {
     if (sqlite3_exec(m_handle->db, sql, nullptr, nullptr, &message) != SQLITE_OK) {
         const std::string text = message ? message : sqlite3_errmsg(m_handle->db);
         sqlite3_free(message);
-        throw DbError(m_file.string() + ": " + text);
+        throw_db_error(m_handle->db, m_file, text);
     }
 }
 
@@ -222,6 +230,8 @@ GrowthDb GrowthDb::open(const fs::path& file, bool read_only) {
         version = g.schema_version();
         Statement probe(g.m_handle->db, "SELECT count(*) FROM sqlite_master", file);
         probe.step();
+    } catch (const DbLocked&) {
+        throw;
     } catch (const DbError& e) {
         throw DbError(file.string() + ": not a capwatch growth database (" + e.what() + ")");
     }

@@ -310,6 +310,18 @@ TEST_CASE("capwatch replay fills the growth database once, and mushrooms, histor
     const Result table = run_cli("mushrooms" + where, s.log);
     CHECK_THAT(table.output, Contains("readiness"));
 
+    // The harvest list: exactly the ready ones, along the rail.
+    const Result ready = run_cli("mushrooms --state ready --json" + where, s.log);
+    const Result harvest = run_cli("harvest --json" + where, s.log);
+    REQUIRE(harvest.exit_code == 0);
+    const auto hv = nlohmann::json::parse(harvest.output)["ready"];
+    CHECK(hv.size() == nlohmann::json::parse(ready.output).size());
+    for (size_t i = 1; i < hv.size(); ++i)
+        CHECK(hv[i - 1]["y_mm"].get<double>() <= hv[i]["y_mm"].get<double>());
+    const Result harvest_csv = run_cli("harvest --csv" + where, s.log);
+    CHECK(harvest_csv.output.rfind("id,x_mm,y_mm,diameter_mm,height_mm,last_seen\n", 0) == 0);
+    CHECK(static_cast<size_t>(std::count(harvest_csv.output.begin(), harvest_csv.output.end(), '\n')) == hv.size() + 1);
+
     const Result unknown = run_cli("history 60000" + where, s.log);
     CHECK(unknown.exit_code == 1);
     CHECK_THAT(unknown.output, Contains("no mushroom 60000"));

@@ -11,6 +11,7 @@
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
+#include <sqlite3.h>
 
 #include <atomic>
 #include <chrono>
@@ -286,6 +287,25 @@ TEST_CASE("capwatchd keeps raw frames as a capture set and holds exports to thei
     for (const auto& m : db.mushrooms())
         longest = std::max(longest, db.history(m.id).size());
     CHECK(longest == 3); // observations of the removed exports' scans are all there
+}
+
+TEST_CASE("capwatchd: a database locked by another process stops the start, named", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig);
+    fs::create_directories(dir / "state");
+    sqlite3* other = nullptr;
+    REQUIRE(sqlite3_open((dir / "state" / "growth.db").c_str(), &other) == SQLITE_OK);
+    REQUIRE(sqlite3_exec(other, "CREATE TABLE t (x); BEGIN EXCLUSIVE;", nullptr, nullptr, nullptr) == SQLITE_OK);
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
+    const int rc = d.wait(std::chrono::seconds(30));
+    sqlite3_exec(other, "ROLLBACK", nullptr, nullptr, nullptr);
+    sqlite3_close(other);
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    CHECK(rc == 1);
+    CHECK_THAT(log, Contains("start-up") && Contains("growth.db") && Contains("locked by another process"));
+    CHECK(count_containing(sock.drain(), "READY=1") == 0);
 }
 
 TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][daemon][bad-input]") {

@@ -57,6 +57,56 @@ void raw_exec(const fs::path& file, const std::string& sql) {
 
 } // namespace
 
+// Another process's connection (a sqlite3 shell, a backup) holding the
+// database's write lock until it goes.
+class HeldLock {
+public:
+    explicit HeldLock(const fs::path& file) {
+        REQUIRE(sqlite3_open(file.string().c_str(), &m_db) == SQLITE_OK);
+        REQUIRE(sqlite3_exec(m_db, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    }
+    ~HeldLock() {
+        sqlite3_exec(m_db, "ROLLBACK", nullptr, nullptr, nullptr);
+        sqlite3_close(m_db);
+    }
+    HeldLock(const HeldLock&) = delete;
+    HeldLock& operator=(const HeldLock&) = delete;
+
+private:
+    sqlite3* m_db = nullptr;
+};
+
+TEST_CASE("growth db: a database locked by another process is named as such, and nothing stored is lost", "[db][bad-input]") {
+    TempDir dir("db");
+    const fs::path file = dir / "growth.db";
+    {
+        GrowthDb db = GrowthDb::open(file);
+        db.store_scan(scan_record(1), observations(1, 3), {}, {});
+    }
+    GrowthDb db = GrowthDb::open(file);
+    {
+        const HeldLock lock(file);
+        // After the 5 s busy timeout: the file and the likely cause.
+        CHECK_THROWS_AS(db.store_scan(scan_record(2), observations(2, 3), {}, {}), DbLocked);
+        CHECK_THROWS_WITH(db.record_gap("2025-03-18T08:20:00Z", 1.0, "test"),
+                          Contains(file.string()) && Contains("locked by another process"));
+        // Readers go on under WAL while the lock is held.
+        CHECK(GrowthDb::open(file, true).scans().size() == 1);
+    }
+    // Once it goes, writes go through, and the earlier scan is intact.
+    db.store_scan(scan_record(2), observations(2, 3), {}, {});
+    const auto scans = db.scans();
+    REQUIRE(scans.size() == 2);
+    CHECK(scans[0].scan_id == "000001");
+    CHECK(db.history(1).size() == 2);
+
+    // A new database that another process holds before capwatch made it.
+    const fs::path fresh = dir / "fresh.db";
+    raw_exec(fresh, "CREATE TABLE other (x)");
+    const HeldLock lock(fresh);
+    CHECK_THROWS_WITH(GrowthDb::open(fresh), Contains("fresh.db") && Contains("locked by another process"));
+}
+
 TEST_CASE("growth db: self-tests round-trip, newest last", "[db]") {
     TempDir dir("db");
     GrowthDb db = GrowthDb::open(dir / "growth.db");

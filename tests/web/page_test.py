@@ -7,7 +7,8 @@ outline per cap, that clicking a cap draws its growth chart with exactly the
 points of its history, that the harvest list and the scans table match the
 API, and that a token-protected API makes the page ask for the token.
 
-Usage: page_test.py BUILD_DIR [--report]   (--report: print the load time only)
+Usage: page_test.py BUILD_DIR [--report]
+  --report: no checks; the page's load time over full-size scans, median of 5
 Exit 77 (skipped) where Chromium, its driver or Selenium is not installed.
 """
 import json
@@ -105,10 +106,12 @@ def wait_loaded(driver, seconds=20):
              driver.execute_script("return document.getElementById('error').textContent"))
 
 
-def make_state(build, work):
+def make_state(build, work, full_size=False):
     config = os.path.join(work, "small.yaml")
     with open(config, "w") as f:
-        f.write(SMALL_CAMERA)
+        # The load-time report runs on the ZED's full 1280x720 frames, so its
+        # overlay is the size a rig serves.
+        f.write("api:\n  requests_per_s: 1000.0\n" if full_size else SMALL_CAMERA)
     run = lambda *args: subprocess.run([os.path.join(build, "capwatch"), *args, "--config", config], check=True,
                                        stdout=subprocess.DEVNULL)
     # Late in the flush, so that some caps have reached picking size.
@@ -230,7 +233,7 @@ def main():
     driver = None
     served = None
     try:
-        config = make_state(build, work)
+        config = make_state(build, work, full_size=report)
         served = Served(build, config, work)
         driver = browser()
         if report:

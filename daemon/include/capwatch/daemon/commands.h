@@ -80,6 +80,7 @@ struct QueryOptions {
 
 int run_mushrooms(const Config& config, const QueryOptions& options);
 int run_history(const Config& config, const QueryOptions& options);
+int run_harvest(const Config& config, const QueryOptions& options); // ready ones in rail order
 int run_scans(const Config& config, const QueryOptions& options);
 int run_export(const Config& config, const QueryOptions& options);
 

@@ -80,6 +80,11 @@ public:
 
 private:
     void rebuild_drivers();
+    // The time stamped on scans. On the simulator the bed grows
+    // `bed_time_scale` times faster than real time, and the scans' times
+    // follow the bed's clock from the first slot on, so histories and growth
+    // rates read as on a rig; elsewhere, the wall clock.
+    double bed_clock_s(double wall_s) const;
     // On the processing thread.
     ScanSummary process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at);
     // Raw frames (when kept), then retention of the files beside the database.

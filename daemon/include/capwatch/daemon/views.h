@@ -26,4 +26,11 @@ inline constexpr const char* kHistoryCsvHeader =
     "scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness";
 std::string observation_csv(const storage::ObservationRow& o);
 
+// The harvest list: ready mushrooms in the order a picker on the rail meets
+// them (along the rail, then across), as the API and `capwatch harvest` give it.
+std::vector<storage::MushroomRow> harvest_order(std::vector<storage::MushroomRow> ready);
+Json harvest_json(const std::vector<storage::MushroomRow>& ordered);
+inline constexpr const char* kHarvestCsvHeader = "id,x_mm,y_mm,diameter_mm,height_mm,last_seen";
+std::string harvest_csv(const storage::MushroomRow& m);
+
 } // namespace capwatch::app

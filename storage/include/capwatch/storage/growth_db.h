@@ -31,6 +31,12 @@ public:
     using std::runtime_error::runtime_error;
 };
 
+// Another process held the database locked past the busy timeout (5 s).
+class DbLocked : public DbError {
+public:
+    using DbError::DbError;
+};
+
 // Asked for something that is not there (an unknown mushroom id).
 class NotFound : public std::runtime_error {
 public:

@@ -316,29 +316,51 @@ void bench_daemon(int cycles) {
     for (const auto& sc : scans) {
         failed += sc.status == "failed";
         const auto t = nlohmann::json::parse(sc.timing_json, nullptr, false);
-        if (t.is_object() && t.contains("total"))
-            total_ms.push_back(t["total"].get<double>());
+        // The database keeps the stages before the store; the store's own
+        // time is in the log line.
+        if (t.is_object() && t.contains("stitch") && t.contains("segment") && t.contains("track"))
+            total_ms.push_back(t["stitch"].get<double>() + t["segment"].get<double>() + t["track"].get<double>());
     }
-    // "After the first hour": from the sample where 6 scans were stored on.
-    const auto hour = std::find_if(samples.begin(), samples.end(), [](const Sample& x) { return x.scans >= 6; });
+    // RSS swings by a scan's frames within each cycle, so windows of 12
+    // scans (two bed hours) are compared: the second and third bed hours
+    // against the last two, by their peak and their median.
     long peak_kb = 0;
     for (const Sample& x : samples)
         peak_kb = std::max(peak_kb, x.hwm_kb);
+    const auto window = [&](long from_scan, long to_scan) {
+        std::vector<double> rss;
+        for (const Sample& x : samples)
+            if (x.scans >= from_scan && x.scans < to_scan)
+                rss.push_back(static_cast<double>(x.rss_kb) / 1024.0);
+        return rss;
+    };
+    const long n = static_cast<long>(scans.size());
+    const std::vector<double> early = window(6, 18), late = window(n - 12, n + 1);
     std::printf("  exit %d after %.0f s; %zu of %d scans stored (%ld failed), %zu gaps\n",
                 WIFEXITED(status) ? WEXITSTATUS(status) : -1, wall_s, scans.size(), cycles, failed, db.gaps().size());
-    if (hour != samples.end() && !samples.empty()) {
-        const Sample& end = samples.back();
-        long max_after = 0;
-        for (auto it = hour; it != samples.end(); ++it)
-            max_after = std::max(max_after, it->rss_kb);
-        std::printf("  peak RSS %.0f MB (target <= 400); RSS at 1 h %.0f MB, at the end %.0f MB (%+.1f %%), highest "
-                    "after 1 h %.0f MB (%+.1f %%; target <= +5 %%)\n",
-                    peak_kb / 1024.0, hour->rss_kb / 1024.0, end.rss_kb / 1024.0,
-                    100.0 * (end.rss_kb - hour->rss_kb) / hour->rss_kb, max_after / 1024.0,
-                    100.0 * (max_after - hour->rss_kb) / hour->rss_kb);
-        std::printf("  open file descriptors: %ld at 1 h, %ld at the end\n", hour->fds, end.fds);
+    std::printf("  peak RSS %.0f MB (VmHWM; target <= 400 MB)\n", peak_kb / 1024.0);
+    if (!early.empty() && !late.empty() && n >= 30) {
+        const double early_peak = *std::max_element(early.begin(), early.end());
+        const double late_peak = *std::max_element(late.begin(), late.end());
+        std::printf("  RSS over scans 6-17 (bed hours 1-3): peak %.0f MB, median %.0f MB; over the last 12: peak %.0f "
+                    "MB (%+.1f %%), median %.0f MB (%+.1f %%); target: growth <= 5 %%\n",
+                    early_peak, median(early), late_peak, 100.0 * (late_peak - early_peak) / early_peak, median(late),
+                    100.0 * (median(late) - median(early)) / median(early));
+        const auto fds = [&](long from_scan, long to_scan) {
+            long lo = 1 << 30, hi = 0;
+            for (const Sample& x : samples)
+                if (x.scans >= from_scan && x.scans < to_scan) {
+                    lo = std::min(lo, x.fds);
+                    hi = std::max(hi, x.fds);
+                }
+            return std::make_pair(lo, hi);
+        };
+        const auto [e_lo, e_hi] = fds(6, 18);
+        const auto [l_lo, l_hi] = fds(n - 12, n + 1);
+        std::printf("  open file descriptors: %ld-%ld over scans 6-17, %ld-%ld over the last 12\n", e_lo, e_hi, l_lo,
+                    l_hi);
     }
-    std::printf("  processing per scan (stitch + segment + track + store, on the low-priority thread): median %.0f ms, "
+    std::printf("  processing per scan (stitch + segment + track, on the low-priority thread): median %.0f ms, "
                 "p95 %.0f ms, max %.0f ms\n",
                 median(total_ms), percentile(total_ms, 0.95),
                 total_ms.empty() ? 0.0 : *std::max_element(total_ms.begin(), total_ms.end()));

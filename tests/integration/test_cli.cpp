@@ -13,7 +13,7 @@
 #include <fstream>
 #include <sstream>
 
-using capwatch::testing::kSmallCamera;
+using capwatch::testing::small_camera_yaml;
 using capwatch::testing::TempDir;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
@@ -42,7 +42,7 @@ struct SimulatedSet {
     fs::path out = dir / "out";
     fs::path log = dir / "log.txt";
     SimulatedSet() {
-        std::ofstream(config) << kSmallCamera;
+        std::ofstream(config) << small_camera_yaml();
         const Result r = run_cli("--config '" + config.string() + "' simulate --out '" + set.string() +
                                      "' --scans 2 --seed 9 --start-h 34",
                                  log);
@@ -84,7 +84,7 @@ TEST_CASE("capwatch simulate writes a capture set per the contract", "[cli]") {
 
 TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
     TempDir dir("knobs");
-    std::ofstream(dir / "small.yaml") << kSmallCamera;
+    std::ofstream(dir / "small.yaml") << small_camera_yaml();
     const fs::path log = dir / "log.txt";
     const std::string base = "--config '" + (dir / "small.yaml").string() + "' simulate --scans 1 --start-h 30 ";
     const Result empty = run_cli(base + "--caps 0 --out '" + (dir / "empty").string() + "'", log);

@@ -35,7 +35,7 @@ namespace fs = std::filesystem;
 namespace {
 
 // The small camera, a fast simulated GRBL and a bed that grows 200x.
-const std::string kRig = std::string(capwatch::testing::kSmallCamera) + R"(rail:
+const std::string kRig = capwatch::testing::small_camera_yaml() + R"(rail:
   sim_speedup: 50.0
   settle_s: 0.0
 light:

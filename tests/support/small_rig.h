@@ -1,20 +1,25 @@
 #pragma once
-// The small simulated camera the CLI and daemon tests run on: a quarter of
-// the ZED's resolution with the same field of view, so a scan takes about
-// a second.
+// The small simulated camera the CLI and daemon tests run on
+// (small_camera.yaml, shared with the web page's test).
+
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
 
 namespace capwatch::testing {
 
-inline constexpr const char* kSmallCamera = R"(camera:
-  width: 320
-  height: 180
-  fx: 173.25
-  fy: 173.25
-  cx: 159.5
-  cy: 89.5
-stitch:
-  strip_px: 25
-  mm_per_px: 4.0
-)";
+inline const std::string& small_camera_yaml() {
+    static const std::string text = [] {
+        const std::string file = std::string(CAPWATCH_SOURCE_DIR) + "/tests/support/small_camera.yaml";
+        std::ifstream in(file);
+        if (!in)
+            throw std::runtime_error(file + ": cannot read");
+        std::stringstream s;
+        s << in.rdbuf();
+        return s.str();
+    }();
+    return text;
+}
 
 } // namespace capwatch::testing

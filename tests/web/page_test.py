@@ -37,21 +37,10 @@ except ImportError:
     print("skipped: python3-selenium is not installed (.ci/install-deps browser)")
     sys.exit(SKIP)
 
-# The quarter-resolution camera of tests/support/small_rig.h: a scan in about
-# a second, with the ZED's field of view.
-SMALL_CAMERA = """camera:
-  width: 320
-  height: 180
-  fx: 173.25
-  fy: 173.25
-  cx: 159.5
-  cy: 89.5
-stitch:
-  strip_px: 25
-  mm_per_px: 4.0
-api:
-  requests_per_s: 1000.0   # the test asks for every cap's history
-"""
+# The quarter-resolution camera the C++ tests use too: a scan in about a
+# second, with the ZED's field of view.
+with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support", "small_camera.yaml")) as f:
+    SMALL_CAMERA = f.read() + "api:\n  requests_per_s: 1000.0   # the test asks for every cap's history\n"
 
 
 def fail(message):

@@ -216,10 +216,21 @@ struct ApiServer::Impl {
                            if (*state != "ready" && *state != "growing" && *state != "harvested" && *state != "lost")
                                throw HttpError{400, "state must be ready, growing, harvested or lost, got '" + *state + "'"};
                        }
+                       // Paged: a year holds some 55,000 mushrooms, each growth
+                       // figure a history query.
+                       const int limit = req.has_param("limit") ? parse_int(req.get_param_value("limit"), "limit", 1, 5000) : 500;
+                       const int after = req.has_param("after")
+                                             ? parse_int(req.get_param_value("after"), "after", 0, 2147483647)
+                                             : 0;
                        const storage::GrowthDb d = db();
                        Json list = Json::array();
-                       for (const auto& m : d.mushrooms(state))
+                       const auto rows = d.mushrooms(state, after, limit);
+                       for (const auto& m : rows)
                            list.push_back(mushroom_json(m, growth_of(d.history(m.id))));
+                       if (static_cast<int>(rows.size()) == limit)
+                           res.set_header("Link", "</api/v1/mushrooms?after=" + std::to_string(rows.back().id) +
+                                                      "&limit=" + std::to_string(limit) +
+                                                      (state ? "&state=" + *state : "") + ">; rel=\"next\"");
                        send_json(res, list);
                    }));
 

@@ -356,10 +356,18 @@ MushroomRow mushroom_of(const Statement& s) {
 } // namespace
 
 std::vector<MushroomRow> GrowthDb::mushrooms(const std::optional<std::string>& state) const {
-    const std::string sql = std::string(kMushroomColumns) + (state ? "WHERE m.state = ? " : "") + "ORDER BY m.id";
+    return mushrooms(state, 0, -1);
+}
+
+std::vector<MushroomRow> GrowthDb::mushrooms(const std::optional<std::string>& state, int after_id, int limit) const {
+    const std::string sql = std::string(kMushroomColumns) + "WHERE m.id > ? " + (state ? "AND m.state = ? " : "") +
+                            "ORDER BY m.id LIMIT ?";
     Statement s(m_handle->db, sql.c_str(), m_file);
+    s.bind(1, after_id);
+    int next = 2;
     if (state)
-        s.bind(1, *state);
+        s.bind(next++, *state);
+    s.bind(next, limit);
     std::vector<MushroomRow> out;
     while (s.step())
         out.push_back(mushroom_of(s));

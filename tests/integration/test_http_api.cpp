@@ -122,6 +122,16 @@ TEST_CASE("api: status, scans, mushrooms, history, harvest and metrics answer fr
     REQUIRE(ready.size() == 1);
     CHECK(ready[0]["id"] == 3);
     CHECK(body(c.Get("/api/v1/mushrooms")).size() == 3);
+    // Paged by id, with a Link to the next page when one is full.
+    auto paged = c.Get("/api/v1/mushrooms?limit=2");
+    const auto first_two = body(paged);
+    REQUIRE(first_two.size() == 2);
+    CHECK(first_two[1]["id"] == 2);
+    CHECK(paged->get_header_value("Link") == "</api/v1/mushrooms?after=2&limit=2>; rel=\"next\"");
+    const auto rest = body(c.Get("/api/v1/mushrooms?after=2&limit=2"));
+    REQUIRE(rest.size() == 1);
+    CHECK(rest[0]["id"] == 3);
+    CHECK(body(c.Get("/api/v1/mushrooms?state=growing&after=1")).size() == 1);
     const auto one = body(c.Get("/api/v1/mushrooms/3"));
     CHECK(one["diameter_mm"] == Approx(44.0));
     CHECK(one["history"] == "/api/v1/mushrooms/3/history");
@@ -156,6 +166,9 @@ TEST_CASE("api: malformed paths and parameters get 4xx with the reason, nothing 
         {"/api/v1/mushrooms/3/history?format=xml", 400},
         {"/api/v1/mushrooms?state=eaten", 400},
         {"/api/v1/scans?limit=-1", 400},
+        {"/api/v1/mushrooms?limit=0", 400},
+        {"/api/v1/mushrooms?limit=99999", 400},
+        {"/api/v1/mushrooms?after=abc", 400},
         {"/api/v1/scans?limit=99999999", 400},
         {"/api/v1/scans?limit=ten", 400},
         {"/api/v1/scans?before=../x", 400},

@@ -11,7 +11,7 @@
 //   GET /api/v1/scans?limit=&before=          newest first, paged
 //   GET /api/v1/scans/{id}
 //   GET /api/v1/scans/{id}/{mosaic.png|overlay.jpg|labels.png|scan.json}
-//   GET /api/v1/mushrooms?state=ready|growing|harvested|lost
+//   GET /api/v1/mushrooms?state=&limit=&after=   by id, 500 a page (Link: rel="next")
 //   GET /api/v1/mushrooms/{id}
 //   GET /api/v1/mushrooms/{id}/history[?format=csv]
 //   GET /api/v1/harvest                       the ready list, in rail order, bed mm

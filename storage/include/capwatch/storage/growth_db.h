@@ -144,6 +144,8 @@ public:
                     const std::vector<EventRecord>& events, const std::vector<MushroomState>& states);
 
     std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state = std::nullopt) const;
+    // A page of them: ids above `after_id`, at most `limit` (-1: all), by id.
+    std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state, int after_id, int limit) const;
     std::vector<ObservationRow> history(int mushroom_id) const; // throws NotFound
     std::vector<ScanRow> scans(int last = 0) const;             // all when 0, newest last
     // Up to `limit` scans before `before_scan_id` (all when empty), newest first: pages for the API.

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <optional>
 #include <thread>
 
 namespace capwatch::app {
@@ -23,6 +24,20 @@ std::string mm_text(double mm) {
 
 } // namespace
 
+const char* to_string(CaptureStep step) {
+    switch (step) {
+    case CaptureStep::LightsOn: return "lights on";
+    case CaptureStep::Home: return "home";
+    case CaptureStep::Move: return "move";
+    case CaptureStep::Settle: return "settle";
+    case CaptureStep::Grab: return "grab";
+    case CaptureStep::LightsOff: return "lights off";
+    case CaptureStep::Park: return "park";
+    case CaptureStep::Done: return "done";
+    }
+    return "?";
+}
+
 CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, drivers::Light& light,
                             const Config& config, const CaptureHooks& hooks) {
     using Clock = std::chrono::steady_clock;
@@ -30,61 +45,86 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
     CaptureOutcome out;
     const RailConfig& r = config.rail;
     const auto timeout = std::chrono::milliseconds(static_cast<long>(config.camera.grab_timeout_s * 1000.0));
-    auto progress = [&](const std::string& step) {
-        if (hooks.progress)
-            hooks.progress(step);
-    };
-    auto check_abort = [&] {
-        if (hooks.abort_reason)
-            if (std::string why = hooks.abort_reason(); !why.empty())
-                throw Aborted{why};
-    };
-    std::string step = "lights on";
-    try {
-        drivers::LightsOn lights(light, config.light.warmup_s); // off again on every way out of this scope
-        progress(step);
-        if (r.home_each_scan) {
-            step = "home";
-            check_abort();
-            rail.home();
-            progress(step);
+    CaptureStep step = CaptureStep::LightsOn;
+    int stop = 0;
+    // The step's text, as the log, the API and a failure reason give it.
+    const auto text = [&] {
+        switch (step) {
+        case CaptureStep::Move:
+        case CaptureStep::Settle:
+        case CaptureStep::Grab:
+            return "stop " + std::to_string(stop) + " (" + mm_text(r.stop_mm(stop)) + "): " + to_string(step);
+        case CaptureStep::Park:
+            return "park (" + mm_text(r.park_mm) + ")";
+        default:
+            return std::string(to_string(step));
         }
-        for (int i = 0; i < r.stops; ++i) {
-            const double at = r.stop_mm(i);
-            step = "stop " + std::to_string(i) + " (" + mm_text(at) + "): move";
-            check_abort();
-            rail.move_to(at);
-            progress(step);
-            std::this_thread::sleep_for(std::chrono::duration<double>(r.settle_s));
-            step = "stop " + std::to_string(i) + " (" + mm_text(at) + "): grab";
-            check_abort();
-            CapturedFrame f;
-            f.frame = camera.grab(at, timeout);
-            f.rail_mm = at;
-            f.captured_at = utc_text(std::chrono::duration<double>(f.frame->wall_time.time_since_epoch()).count());
-            out.frames.push_back(std::move(f));
-            progress(step);
+    };
+    std::optional<drivers::LightsOn> lights; // off again on every way out of this function
+    try {
+        while (step != CaptureStep::Done) {
+            if (hooks.progress)
+                hooks.progress(text());
+            // The last frames are taken: a stop request no longer aborts.
+            if (step < CaptureStep::LightsOff && hooks.abort_reason)
+                if (std::string why = hooks.abort_reason(); !why.empty())
+                    throw Aborted{why};
+            switch (step) {
+            case CaptureStep::LightsOn:
+                lights.emplace(light, config.light.warmup_s);
+                step = r.home_each_scan ? CaptureStep::Home : CaptureStep::Move;
+                break;
+            case CaptureStep::Home:
+                rail.home();
+                step = CaptureStep::Move;
+                break;
+            case CaptureStep::Move:
+                rail.move_to(r.stop_mm(stop));
+                step = CaptureStep::Settle;
+                break;
+            case CaptureStep::Settle:
+                std::this_thread::sleep_for(std::chrono::duration<double>(r.settle_s));
+                step = CaptureStep::Grab;
+                break;
+            case CaptureStep::Grab: {
+                CapturedFrame f;
+                f.frame = camera.grab(r.stop_mm(stop), timeout);
+                f.rail_mm = r.stop_mm(stop);
+                f.captured_at =
+                    utc_text(std::chrono::duration<double>(f.frame->wall_time.time_since_epoch()).count());
+                out.frames.push_back(std::move(f));
+                step = ++stop < r.stops ? CaptureStep::Move : CaptureStep::LightsOff;
+                break;
+            }
+            case CaptureStep::LightsOff:
+                lights.reset();
+                step = CaptureStep::Park;
+                break;
+            case CaptureStep::Park:
+                // A failed park keeps the frames: the scan is partial.
+                try {
+                    rail.move_to(r.park_mm);
+                } catch (const std::exception& e) {
+                    rail.stop();
+                    out.status = "partial";
+                    out.reason = text() + ": " + e.what();
+                }
+                step = CaptureStep::Done;
+                break;
+            case CaptureStep::Done:
+                break;
+            }
         }
     } catch (const Aborted& a) {
         out.status = "failed";
-        out.reason = step + ": aborted: " + a.reason;
+        out.reason = text() + ": aborted: " + a.reason;
     } catch (const std::exception& e) {
         out.status = "failed";
-        out.reason = step + ": " + e.what();
+        out.reason = text() + ": " + e.what();
     }
     if (out.status == "failed") {
+        lights.reset();
         rail.stop(); // feed hold and reset: nothing queued runs on
-        out.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
-        return out;
-    }
-    // Park with the lights already off; a failed park keeps the frames.
-    try {
-        rail.move_to(r.park_mm);
-        progress("park");
-    } catch (const std::exception& e) {
-        rail.stop();
-        out.status = "partial";
-        out.reason = "park (" + mm_text(r.park_mm) + "): " + e.what();
     }
     out.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     return out;

@@ -136,8 +136,12 @@ int main(int argc, char** argv) {
         a.db_file = config.storage.db_file();
         a.export_root = config.storage.export_root();
         const std::filesystem::path state_dir = config.storage.state_dir;
-        a.status = [&board, state_dir] {
+        const app::ScanDaemon* scanner = daemon.get(); // declared before the server: outlives it
+        a.status = [&board, state_dir, scanner] {
             nlohmann::ordered_json s = board.get();
+            const app::Activity now = scanner->activity();
+            s["activity"] = {{"capture", now.capture.empty() ? "idle" : now.capture},
+                             {"processing", now.processing.empty() ? "idle" : now.processing}};
             s["disk_free_bytes"] = app::free_bytes(state_dir);
             return s;
         };

@@ -173,6 +173,16 @@ double ScanDaemon::bed_clock_s(double wall_s) const {
 
 void ScanDaemon::drain() { m_worker.drain(); }
 
+Activity ScanDaemon::activity() const {
+    const std::lock_guard lock(m_activity_mutex);
+    return m_activity;
+}
+
+void ScanDaemon::set_activity(std::string Activity::*which, std::string text) {
+    const std::lock_guard lock(m_activity_mutex);
+    m_activity.*which = std::move(text);
+}
+
 void ScanDaemon::watchdog() {
     const double limit_s = std::max(60.0, 2 * 60.0 * m_config.schedule.interval_min);
     const double busy_s = m_worker.busy_s();
@@ -208,8 +218,12 @@ CaptureReport ScanDaemon::scan(double slot_s) {
             return s + " is asserted";
         return {};
     };
-    hooks.progress = [this](const std::string&) { watchdog(); };
+    hooks.progress = [this, id = rep.scan_id](const std::string& step) {
+        set_activity(&Activity::capture, "scan " + id + ": " + step);
+        watchdog();
+    };
     CaptureOutcome cap = capture_scan(m_hw->rail(), m_hw->camera(), m_hw->light(), m_config, hooks);
+    set_activity(&Activity::capture, "");
     rep.status = cap.status;
     rep.reason = cap.reason;
     rep.capture_s = cap.seconds;
@@ -227,6 +241,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
         [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
             ScanSummary sum;
             const std::string scan_id = info.scan_id;
+            set_activity(&Activity::processing, "scan " + scan_id + ": stitch, segment, track");
             try {
                 sum = process(config, std::move(info), std::move(cap), captured_at);
             } catch (const std::exception& e) {
@@ -241,6 +256,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                     spdlog::error("tracker not restored: {}", again.what());
                 }
             }
+            set_activity(&Activity::processing, "");
             if (m_on_done)
                 m_on_done(sum);
         });
@@ -284,6 +300,7 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
     const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
                                          &m_tracker);
+    set_activity(&Activity::processing, "scan " + info.scan_id + ": store");
     const auto t_store = std::chrono::steady_clock::now();
     with_lock_retries(info.scan_id, [&] {
         sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
@@ -296,6 +313,7 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     sum.track_ms = e.timing("track");
     sum.status = cap.status == "partial" || !e.warnings.empty() ? "partial" : "ok";
     sum.reason = cap.reason;
+    set_activity(&Activity::processing, "scan " + info.scan_id + ": raw frames and retention");
     keep_files(config, ci, info, raw);
     return sum;
 }

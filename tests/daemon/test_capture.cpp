@@ -88,8 +88,17 @@ TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then lig
     CHECK(rig.light.switched_on == 1);
     CHECK(rig.sim.machine_position_mm() == Approx(-30.0)); // parked
     CHECK(rig.sim.homings() == 2);                         // at init and at the scan's start
-    CHECK(steps.back() == "park");
-    CHECK(steps.size() == 1 + 1 + 2 * 17 + 1);             // lights, home, move and grab per stop, park
+    // The state machine's steps, each reported as it is entered.
+    REQUIRE(steps.size() == 1 + 1 + 3 * 17 + 1 + 1); // lights on, home, move/settle/grab per stop, lights off, park
+    CHECK(steps[0] == "lights on");
+    CHECK(steps[1] == "home");
+    CHECK(steps[2] == "stop 0 (0.0 mm): move");
+    CHECK(steps[3] == "stop 0 (0.0 mm): settle");
+    CHECK(steps[4] == "stop 0 (0.0 mm): grab");
+    CHECK(steps[5] == "stop 1 (60.0 mm): move");
+    CHECK(steps[52] == "stop 16 (960.0 mm): grab");
+    CHECK(steps[53] == "lights off");
+    CHECK(steps.back() == "park (30.0 mm)");
 }
 
 TEST_CASE("capture: one alarm mid-scan is recovered and the scan completes", "[capture][pty][fault]") {
@@ -140,11 +149,11 @@ TEST_CASE("capture: a camera that stops giving frames fails the scan at its stop
 
 TEST_CASE("capture: an open door aborts the scan before the next step", "[capture][pty][fault]") {
     Rig rig;
-    int asked = 0;
-    const app::CaptureOutcome out =
-        rig.capture({[&]() -> std::string { return ++asked > 7 ? "door open (gpiochip0 line 12)" : ""; }, {}});
+    // The door opens once the third frame is in.
+    const app::CaptureOutcome out = rig.capture(
+        {[&]() -> std::string { return rig.camera.grabs >= 3 ? "door open (gpiochip0 line 12)" : ""; }, {}});
     CHECK(out.status == "failed");
-    CHECK_THAT(out.reason, Contains("aborted: door open"));
+    CHECK_THAT(out.reason, Contains("stop 3 (180.0 mm): move: aborted: door open"));
     CHECK(out.frames.size() == 3);
     CHECK_FALSE(rig.light.on);
 }

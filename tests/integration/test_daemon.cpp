@@ -355,6 +355,9 @@ TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the 
     // Processing runs on its own thread, 10 nice steps below the scan loop
     // (which inherits ours).
     CHECK(st["processing"]["thread_nice"].get<int>() == std::min(19, ::getpriority(PRIO_PROCESS, 0) + 10));
+    // Between scans both halves say so.
+    CHECK(st["activity"]["capture"] == "idle");
+    CHECK(st["activity"]["processing"] == "idle");
     ::kill(d.pid, SIGTERM);
     CHECK(d.wait(std::chrono::seconds(10)) == 0);
 

@@ -1,9 +1,12 @@
 #pragma once
-// The capture half of a scan: lights on -> home (when configured) -> for
-// each stop: move, settle, grab -> park -> lights off. Every way out leaves
-// the lights off and, after a device failure, the rail stopped; the outcome
-// says which step failed and why. No exception escapes for a device that
-// fails: that is an expected event, recorded with the scan.
+// The capture half of a scan, as a state machine: lights on -> home (when
+// configured) -> for each stop: move (the driver waits for idle), settle,
+// grab -> lights off -> park -> done. The lights go off before parking: the
+// room is kept dark (white button mushrooms grow in it) for every second the
+// camera does not need them. Any step that throws leads to failed: the rail
+// is stopped, the lights are off, and the outcome names the step and what
+// the device said. No exception escapes for a device that fails: that is an
+// expected event, recorded with the scan.
 
 #include "capwatch/daemon/config.h"
 #include "capwatch/drivers/camera.h"
@@ -29,10 +32,15 @@ struct CaptureOutcome {
     double seconds = 0;
 };
 
+enum class CaptureStep { LightsOn, Home, Move, Settle, Grab, LightsOff, Park, Done };
+const char* to_string(CaptureStep step);
+
 struct CaptureHooks {
     // Asked before each step: a reason to stop (a door switch, SIGTERM), or empty.
     std::function<std::string()> abort_reason;
-    // Called after each step that made progress (the watchdog is fed from here).
+    // Called on entering each step, with its text ("stop 3 (180.0 mm): grab"):
+    // each call means the step before it completed (the watchdog is fed from
+    // here, and the API shows it).
     std::function<void(const std::string& step)> progress;
 };
 

@@ -21,6 +21,7 @@
 #include <functional>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -34,6 +35,12 @@ struct SelfTestResult {
     bool ok = true;
     std::vector<std::string> passed, failed; // one line per check
     std::string summary() const;
+};
+
+// What the daemon is doing now, for /api/v1/status: the capture's step and
+// the processing thread's; empty when idle.
+struct Activity {
+    std::string capture, processing;
 };
 
 // What the scan loop learns at once: the capture's outcome.
@@ -75,6 +82,7 @@ public:
     // A new config (SIGHUP): the drivers are rebuilt with it.
     void reconfigure(Config config);
     const Config& config() const { return m_config; }
+    Activity activity() const;
     // The processing thread's nice value.
     int processing_nice() const { return m_worker.nice_value(); }
 
@@ -103,6 +111,9 @@ private:
     int m_failures_in_a_row = 0;
     double m_first_slot_s = -1;
     std::atomic<bool> m_stall_logged{false};
+    mutable std::mutex m_activity_mutex;
+    Activity m_activity;
+    void set_activity(std::string Activity::*which, std::string text);
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };
 

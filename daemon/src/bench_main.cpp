@@ -286,7 +286,6 @@ void bench_daemon(int cycles) {
         ::_exit(127);
     }
     struct Sample {
-        double t_s;
         long rss_kb, hwm_kb, fds, scans;
     };
     std::vector<Sample> samples;
@@ -296,8 +295,7 @@ void bench_daemon(int cycles) {
                 log.c_str());
     std::fflush(stdout);
     while (::waitpid(pid, &status, WNOHANG) == 0) {
-        Sample smp{std::chrono::duration<double>(Clock::now() - t0).count(), proc_status_kb(pid, "VmRSS"),
-                   proc_status_kb(pid, "VmHWM"), open_fds(pid), 0};
+        Sample smp{proc_status_kb(pid, "VmRSS"), proc_status_kb(pid, "VmHWM"), open_fds(pid), 0};
         try {
             for (const auto& [outcome, n] : storage::GrowthDb::open(dir / "state" / "growth.db", true).counts("scans"))
                 smp.scans += static_cast<long>(n);

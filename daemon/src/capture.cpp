@@ -1,7 +1,5 @@
 #include "capwatch/daemon/capture.h"
 
-#include "capwatch/daemon/time_text.h"
-
 #include <chrono>
 #include <cstdio>
 #include <optional>
@@ -90,8 +88,6 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
                 CapturedFrame f;
                 f.frame = camera.grab(r.stop_mm(stop), timeout);
                 f.rail_mm = r.stop_mm(stop);
-                f.captured_at =
-                    utc_text(std::chrono::duration<double>(f.frame->wall_time.time_since_epoch()).count());
                 out.frames.push_back(std::move(f));
                 step = ++stop < r.stops ? CaptureStep::Move : CaptureStep::LightsOff;
                 break;

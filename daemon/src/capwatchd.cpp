@@ -128,13 +128,7 @@ int main(int argc, char** argv) {
     }
     std::unique_ptr<app::ApiServer> api;
     if (config.api.enabled) {
-        app::ApiOptions a;
-        a.bind = config.api.bind;
-        a.port = config.api.port;
-        a.token = config.api.token;
-        a.requests_per_s = config.api.requests_per_s;
-        a.db_file = config.storage.db_file();
-        a.export_root = config.storage.export_root();
+        app::ApiOptions a = app::api_options(config);
         const std::filesystem::path state_dir = config.storage.state_dir;
         const app::ScanDaemon* scanner = daemon.get(); // declared before the server: outlives it
         a.status = [&board, state_dir, scanner] {
@@ -171,7 +165,7 @@ int main(int argc, char** argv) {
     double next_s = once ? app::wall_clock_s() : app::slot_at_or_after(app::wall_clock_s(), interval_s);
     notify.ready("ready; first scan at " + app::utc_text(next_s));
     board.set("next_scan_at", app::utc_text(next_s));
-    board.set("processing", {{"thread_nice", daemon->processing_nice()}, {"queue_capacity", 2}});
+    board.set("processing", {{"thread_nice", daemon->processing_nice()}, {"queue_capacity", daemon->processing_queue_capacity()}});
     board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
     spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
                  app::utc_text(next_s));

@@ -17,6 +17,17 @@
 namespace capwatch::app {
 namespace fs = std::filesystem;
 
+ApiOptions api_options(const Config& config) {
+    ApiOptions a;
+    a.bind = config.api.bind;
+    a.port = config.api.port;
+    a.token = config.api.token;
+    a.requests_per_s = config.api.requests_per_s;
+    a.db_file = config.storage.db_file();
+    a.export_root = config.storage.export_root();
+    return a;
+}
+
 bool is_loopback(const std::string& bind) {
     return bind == "127.0.0.1" || bind == "localhost" || bind == "::1" || bind.rfind("127.", 0) == 0;
 }

@@ -12,15 +12,14 @@
 namespace capwatch::app {
 
 int run_serve(const Config& config, const ServeOptions& opt) {
-    ApiOptions a;
-    a.bind = opt.bind.value_or(config.api.bind);
-    a.port = opt.port.value_or(config.api.port);
-    a.token = config.api.token;
+    ApiOptions a = api_options(config);
+    a.bind = opt.bind.value_or(a.bind);
+    a.port = opt.port.value_or(a.port);
+    // The config's check sees api.bind only; --bind is checked here.
     if (!is_loopback(a.bind) && a.token.empty())
         throw std::runtime_error("serve: binding " + a.bind + " reaches other machines; set api.token in the config");
-    a.requests_per_s = config.api.requests_per_s;
-    a.db_file = opt.db.value_or(config.storage.db_file());
-    a.export_root = opt.exports.value_or(config.storage.export_root());
+    a.db_file = opt.db.value_or(a.db_file);
+    a.export_root = opt.exports.value_or(a.export_root);
     // Fail now on a missing or foreign file, not on the first request.
     (void)storage::GrowthDb::open(a.db_file, true);
 

@@ -112,17 +112,20 @@ struct GrowthDb::Handle {
 
 namespace {
 
-// A prepared statement, finalised on every path.
+// How long a writer waits for another connection's lock before giving up.
+constexpr int kBusyTimeoutMs = 5000;
+
 // A lock held by another process is its own error: it names the likely
 // cause, and the daemon may try again rather than give up on a scan.
 [[noreturn]] void throw_db_error(sqlite3* db, const fs::path& file, const std::string& text) {
     const int code = sqlite3_errcode(db) & 0xff;
     if (code == SQLITE_BUSY || code == SQLITE_LOCKED)
-        throw DbLocked(file.string() + ": locked by another process for over 5 s (" + text +
-                       "); is another capwatchd or a sqlite3 shell holding it?");
+        throw DbLocked(file.string() + ": locked by another process for over " + std::to_string(kBusyTimeoutMs / 1000) +
+                       " s (" + text + "); is another capwatchd or a sqlite3 shell holding it?");
     throw DbError(file.string() + ": " + text);
 }
 
+// A prepared statement, finalised on every path.
 class Statement {
 public:
     Statement(sqlite3* db, const char* sql, const fs::path& file) : m_db(db), m_file(file) {
@@ -222,7 +225,7 @@ GrowthDb GrowthDb::open(const fs::path& file, bool read_only) {
     if (sqlite3_open_v2(file.string().c_str(), &g.m_handle->db, flags | SQLITE_OPEN_NOMUTEX, nullptr) != SQLITE_OK)
         throw DbError(file.string() + ": cannot open: " +
                       (g.m_handle->db ? sqlite3_errmsg(g.m_handle->db) : "out of memory"));
-    sqlite3_busy_timeout(g.m_handle->db, 5000);
+    sqlite3_busy_timeout(g.m_handle->db, kBusyTimeoutMs);
     sqlite3_extended_result_codes(g.m_handle->db, 1);
     // The first read tells a database from any other file.
     int version = 0;

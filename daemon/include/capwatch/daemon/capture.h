@@ -22,7 +22,6 @@ namespace capwatch::app {
 struct CapturedFrame {
     drivers::FramePtr frame;
     double rail_mm = 0;            // where the rail said it was
-    std::string captured_at;       // ISO 8601 UTC
 };
 
 struct CaptureOutcome {

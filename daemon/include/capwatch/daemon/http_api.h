@@ -16,6 +16,8 @@
 //   GET /api/v1/mushrooms/{id}/history[?format=csv]
 //   GET /api/v1/harvest                       the ready list, in rail order, bed mm
 
+#include "capwatch/daemon/config.h"
+
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
@@ -35,6 +37,10 @@ struct ApiOptions {
     // The daemon's own state for /api/v1/status and /metrics.
     std::function<nlohmann::ordered_json()> status;
 };
+
+// The options the config gives (api.*, the database and export folder);
+// `status` is left for the caller.
+ApiOptions api_options(const Config& config);
 
 // The web page served at / (daemon/web/index.html, embedded at build time).
 const std::string& web_page_html();

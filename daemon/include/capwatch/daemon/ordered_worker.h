@@ -33,6 +33,7 @@ public:
     // Waits until every queued job has run.
     void drain();
     size_t queued() const;
+    size_t capacity() const { return m_options.capacity; }
     // How long the running job has run, in seconds; 0 when idle.
     double busy_s() const;
     // The worker thread's nice value (to check the priority it got).

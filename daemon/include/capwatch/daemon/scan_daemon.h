@@ -85,6 +85,7 @@ public:
     Activity activity() const;
     // The processing thread's nice value.
     int processing_nice() const { return m_worker.nice_value(); }
+    size_t processing_queue_capacity() const { return m_worker.capacity(); }
 
 private:
     void rebuild_drivers();

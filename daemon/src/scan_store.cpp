@@ -4,6 +4,7 @@
 #include "capwatch/daemon/time_text.h"
 
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 
 #include <cstdio>
 
@@ -52,7 +53,6 @@ storage::ScanRecord record_of(const storage::ScanInfo& info, const std::string& 
 size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const ProcessedScan& p,
                             const Config& config, const std::filesystem::path& export_root,
                             const std::string& capture_reason) {
-    storage::write_scan_export(export_root, p.exported);
     storage::ScanRecord rec =
         record_of(info, info.frames.empty() ? info.started_at : info.frames.back().captured_at, config);
     std::vector<std::string> reasons;
@@ -96,7 +96,21 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
         else if (e.kind == pipeline::TrackEventKind::Lost)
             states.push_back({e.id, "lost"});
     }
-    db.store_scan(rec, obs, events, states);
+    // The export's images are written, the scan is committed, and then its
+    // scan.json: the export's store time covers both. Once the database
+    // holds the scan, a failed scan.json is a missing picture, not a lost
+    // scan.
+    bool stored = false;
+    try {
+        storage::write_scan_export(export_root, p.exported, [&] {
+            db.store_scan(rec, obs, events, states);
+            stored = true;
+        });
+    } catch (const std::exception& e) {
+        if (!stored)
+            throw;
+        spdlog::warn("scan {} is stored, but its export is not: {}", info.scan_id, e.what());
+    }
     return obs.size();
 }
 

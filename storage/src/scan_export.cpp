@@ -157,7 +157,7 @@ std::string scan_json(const ScanExport& scan) {
     return j.dump(2) + "\n";
 }
 
-void write_scan_export(const fs::path& root, const ScanExport& scan) {
+void write_scan_export(const fs::path& root, const ScanExport& scan, const std::function<void()>& before_commit) {
     if (!is_scan_id(scan.scan_id))
         throw std::invalid_argument("scan export: '" + scan.scan_id + "' is not a scan id");
     if (scan.labels.type() != CV_16UC1 || scan.mosaic.type() != CV_8UC3 || scan.labels.size() != scan.mosaic.size())
@@ -172,6 +172,8 @@ void write_scan_export(const fs::path& root, const ScanExport& scan) {
     write_image_file(dir.path() / "labels.png", scan.labels);
     write_image_file(dir.path() / "mosaic.png", scan.mosaic);
     write_image_file(dir.path() / "overlay.jpg", scan.overlay.empty() ? scan.mosaic : scan.overlay);
+    if (before_commit)
+        before_commit();
     const double store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     ScanExport timed = scan;
     timed.set_timing("store", store_ms);

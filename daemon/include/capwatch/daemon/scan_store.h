@@ -18,10 +18,10 @@ std::string config_hash(const Config& config);
 // A tracker that carries on from the database's open mushrooms.
 pipeline::Tracker restored_tracker(const storage::GrowthDb& db, const pipeline::TrackConfig& config);
 
-// Writes the scan export under `export_root`, then stores the scan row, its
-// observations, events and mushroom states in one transaction. The status
-// is ok, or partial with `reason` (and the pipeline's warnings). Returns
-// the number of caps stored.
+// Stores the scan row, its observations, events and mushroom states in one
+// transaction, inside the writing of its export under `export_root` (see
+// write_scan_export). The status is ok, or partial with `reason` (and the
+// pipeline's warnings). Returns the number of caps stored.
 size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const ProcessedScan& p,
                             const Config& config, const std::filesystem::path& export_root,
                             const std::string& capture_reason = {});

@@ -16,6 +16,7 @@
 #include <opencv2/core.hpp>
 
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -63,10 +64,15 @@ struct ScanExport {
 std::string scan_json(const ScanExport& scan);
 
 // Writes <root>/<scan_id>/ whole; an older export of that scan is replaced.
-// The images are written first; the time they took is recorded in scan.json
-// as timing_ms.store, and timing_ms.total becomes stitch + segment + track +
-// store (the contract's processing time; load is reported apart).
-void write_scan_export(const std::filesystem::path& root, const ScanExport& scan);
+// The images are written first, then `before_commit` runs (the database
+// transaction of the scan: the export then never names a scan the database
+// lacks), then scan.json, and the folder is moved into place. The time of
+// the images and `before_commit` is recorded in scan.json as
+// timing_ms.store, and timing_ms.total becomes stitch + segment + track +
+// store (the contract's processing time; load is reported apart). If
+// `before_commit` throws, nothing is left behind.
+void write_scan_export(const std::filesystem::path& root, const ScanExport& scan,
+                       const std::function<void()>& before_commit = {});
 
 // Reads and validates one export folder <root>/<scan_id>. `with_images`:
 // also mosaic.png (labels.png is always read).

@@ -308,6 +308,40 @@ TEST_CASE("capwatchd: a database locked by another process stops the start, name
     CHECK(count_containing(sock.drain(), "READY=1") == 0);
 }
 
+TEST_CASE("capwatchd: a database held by another process mid-run delays a scan's store, which is retried and kept", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n");
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "3"}, sock.path(), dir / "log.txt", false);
+    REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
+    // A person's sqlite3 shell takes the write lock for 10 s: longer than
+    // one 5 s busy timeout, shorter than the three a store gets.
+    sqlite3* other = nullptr;
+    REQUIRE(sqlite3_open((dir / "state" / "growth.db").c_str(), &other) == SQLITE_OK);
+    REQUIRE(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    std::this_thread::sleep_for(std::chrono::seconds(10));
+    sqlite3_exec(other, "ROLLBACK", nullptr, nullptr, nullptr);
+    sqlite3_close(other);
+    const int rc = d.wait(std::chrono::seconds(60));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    REQUIRE(rc == 0);
+    CHECK_THAT(log, Contains("scan 000002") && Contains("locked by another process") && Contains("trying again"));
+    // Every scan is stored whole, and the tracker carried on across the wait.
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    const auto scans = db.scans();
+    REQUIRE(scans.size() == 3);
+    for (const auto& s : scans) {
+        CHECK(s.status != "failed");
+        CHECK(s.mushrooms > 100);
+    }
+    size_t longest = 0;
+    for (const auto& m : db.mushrooms())
+        longest = std::max(longest, db.history(m.id).size());
+    CHECK(longest == 3);
+    CHECK(fs::is_regular_file(dir / "state" / "exports" / "000002" / "scan.json"));
+}
+
 TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
     const fs::path good = dir / "good.yaml", bad = dir / "bad.yaml";

@@ -8,7 +8,10 @@
 #include "capwatch/daemon/growth.h"
 #include "capwatch/daemon/http_api.h"
 #include "capwatch/storage/growth_db.h"
+#include "capwatch/storage/scan_export.h"
 #include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/scan_store.h"
+#include "capwatch/daemon/time_text.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/stitch_check.h"
 
@@ -309,15 +312,21 @@ void bench_daemon(int cycles) {
     const double wall_s = std::chrono::duration<double>(Clock::now() - t0).count();
     const storage::GrowthDb db = storage::GrowthDb::open(dir / "state" / "growth.db", true);
     const auto scans = db.scans();
-    std::vector<double> total_ms;
+    // Each scan's processing time as its export's scan.json gives it:
+    // stitch + segment + track + store (export images and the transaction).
+    std::vector<double> total_ms, store_ms;
     long failed = 0;
     for (const auto& sc : scans) {
         failed += sc.status == "failed";
-        const auto t = nlohmann::json::parse(sc.timing_json, nullptr, false);
-        // The database keeps the stages before the store; the store's own
-        // time is in the log line.
-        if (t.is_object() && t.contains("stitch") && t.contains("segment") && t.contains("track"))
-            total_ms.push_back(t["stitch"].get<double>() + t["segment"].get<double>() + t["track"].get<double>());
+        if (sc.status == "failed")
+            continue;
+        try {
+            const storage::ScanExport e = storage::read_scan_export(dir / "state" / "exports" / sc.scan_id);
+            total_ms.push_back(e.timing("total"));
+            store_ms.push_back(e.timing("store"));
+        } catch (const std::exception& ex) {
+            std::printf("  scan %s: no export to time (%s)\n", sc.scan_id.c_str(), ex.what());
+        }
     }
     // RSS swings by a scan's frames within each cycle, so windows of 12
     // scans (two bed hours) are compared: the second and third bed hours
@@ -358,10 +367,12 @@ void bench_daemon(int cycles) {
         std::printf("  open file descriptors: %ld-%ld over scans 6-17, %ld-%ld over the last 12\n", e_lo, e_hi, l_lo,
                     l_hi);
     }
-    std::printf("  processing per scan (stitch + segment + track, on the low-priority thread): median %.0f ms, "
-                "p95 %.0f ms, max %.0f ms\n",
+    std::printf("  processing per scan (scan.json timing_ms.total: stitch + segment + track + store, on the "
+                "low-priority thread): median %.0f ms, p95 %.0f ms, max %.0f ms, over %zu scans; target: median "
+                "<= 250 ms\n",
                 median(total_ms), percentile(total_ms, 0.95),
-                total_ms.empty() ? 0.0 : *std::max_element(total_ms.begin(), total_ms.end()));
+                total_ms.empty() ? 0.0 : *std::max_element(total_ms.begin(), total_ms.end()), total_ms.size());
+    std::printf("  of which store (export images and the database transaction): median %.0f ms\n", median(store_ms));
     std::error_code ec;
     fs::remove_all(dir, ec);
 }
@@ -406,6 +417,17 @@ int main(int argc, char** argv) {
         std::vector<double> ortho_ms, paper_ms, render_ms;
         SegmentFigures ours, paper_segment;
         cv::Size mosaic_size;
+        // End to end as the daemon runs it, frames in memory: stitch,
+        // segment, track, then the store (export images and the database
+        // transaction), into a scratch database.
+        namespace fs = std::filesystem;
+        const fs::path e2e_dir = fs::temp_directory_path() / ("capwatch-bench-e2e-" + std::to_string(::getpid()));
+        fs::create_directories(e2e_dir);
+        std::vector<double> e2e_ms, e2e_store_ms, e2e_stitch_ms, e2e_segment_ms, e2e_track_ms;
+        int e2e_seq = 0;
+        {
+        storage::GrowthDb e2e_db = storage::GrowthDb::open(e2e_dir / "growth.db");
+        pipeline::Tracker e2e_tracker;
         const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment);
         pipeline::SegmentConfig paper_config = ours_config;
         paper_config.method = pipeline::SegmentMethod::RdGuideNet;
@@ -415,6 +437,23 @@ int main(int argc, char** argv) {
             render_ms.push_back(time_ms([&] { scan = sim.scan(k + 1, 30.0 + 4.0 * k, 0); }));
             cv::setNumThreads(1);
             const auto frames = frames_of(scan);
+            for (int r = 0; r < (k == 0 ? runs : 1); ++r) {
+                storage::ScanInfo info;
+                info.scan_id = storage::scan_id_of(++e2e_seq);
+                info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
+                for (size_t i = 0; i < frames.size(); ++i)
+                    info.frames.push_back(storage::frame_info(static_cast<int>(i), frames[i].rail_mm, info.started_at));
+                double store_ms = 0;
+                e2e_ms.push_back(time_ms([&] {
+                    const app::ProcessedScan p =
+                        app::process_scan(info, frames, camera, region, config, 0.0, &e2e_tracker);
+                    store_ms = time_ms([&] { app::store_processed_scan(e2e_db, info, p, config, e2e_dir / "exports"); });
+                    e2e_stitch_ms.push_back(p.exported.timing("stitch"));
+                    e2e_segment_ms.push_back(p.exported.timing("segment"));
+                    e2e_track_ms.push_back(p.exported.timing("track"));
+                }));
+                e2e_store_ms.push_back(store_ms);
+            }
             for (const auto method : {pipeline::StitchMethod::Orthographic, pipeline::StitchMethod::RowAppend}) {
                 pipeline::StitchConfig sc = app::to_pipeline(config.stitch);
                 sc.method = method;
@@ -440,8 +479,16 @@ int main(int argc, char** argv) {
                 }
             }
         }
+        }
+        std::error_code ec;
+        fs::remove_all(e2e_dir, ec);
         std::printf("scenario %s, seed %lld, %d scans (bed time 30 h + 4 h steps):\n", name.c_str(),
                     config.simulator.seed, scans);
+        std::printf("  one scan end to end, frames in memory, one core (stitch + segment + track + store: export "
+                    "images and the database transaction): median %.1f ms over %zu (stitch %.1f, segment %.1f, "
+                    "track %.1f, store %.1f); target <= 250 ms\n",
+                    median(e2e_ms), e2e_ms.size(), median(e2e_stitch_ms), median(e2e_segment_ms),
+                    median(e2e_track_ms), median(e2e_store_ms));
         std::printf("  stitch 17 frames 1280x720 RGB-D, one core: orthographic %.1f ms, row-append (paper) %.1f ms "
                     "(median)\n",
                     median(ortho_ms), median(paper_ms));

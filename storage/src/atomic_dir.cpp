@@ -48,12 +48,15 @@ void write_image_file(const fs::path& p, const cv::Mat& image) {
     std::vector<int> params;
     const std::string ext = p.extension().string();
     // These files are written every scan. OpenCV's fast path (the Sub
-    // filter, zlib level 1) runs only when no compression level is given;
-    // with Z_RLE it is measured, on a 580x1200 mosaic, 2.3x faster than
-    // level 1 with adaptive filters for 3 % more bytes, and on labels
-    // (long runs of one id) both faster and smaller.
+    // filter, zlib level 1) runs only when no compression level is given.
+    // Measured against level 1 with adaptive filters: a 580x1200 mosaic with
+    // Huffman coding alone in 22 ms instead of 51 for 4 % more bytes (a
+    // frame: 26 ms instead of 65, 7 % fewer bytes); labels, long runs of one
+    // id, with Z_RLE in 4.7 ms instead of 12 and 13 % smaller (a depth
+    // frame: 19 ms instead of 41, 2 % smaller).
     if (ext == ".png")
-        params = {cv::IMWRITE_PNG_STRATEGY, cv::IMWRITE_PNG_STRATEGY_RLE};
+        params = {cv::IMWRITE_PNG_STRATEGY,
+                  image.channels() == 1 ? cv::IMWRITE_PNG_STRATEGY_RLE : cv::IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY};
     else if (ext == ".jpg" || ext == ".jpeg")
         params = {cv::IMWRITE_JPEG_QUALITY, 90};
     bool ok = false;

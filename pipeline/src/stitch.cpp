@@ -3,7 +3,9 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 
@@ -69,6 +71,33 @@ cv::Rect frame_window(const PinholeCamera& cam, cv::Point2d cam_pos, double x0, 
     const int r0 = std::clamp(static_cast<int>(std::floor(v_lo)) - 1, 0, cam.height);
     const int r1 = std::clamp(static_cast<int>(std::ceil(v_hi)) + 2, 0, cam.height);
     return {c0, r0, std::max(0, c1 - c0), std::max(0, r1 - r0)};
+}
+
+// The heights one frame's trusted depth spans (within the configured
+// plausible range), so its pixel windows need not allow for any plausible
+// height: at the full range a window is about a quarter larger than the
+// caps and casing a frame sees need.
+struct HeightSpan {
+    double lo_mm, hi_mm;
+};
+
+HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const PinholeCamera& cam, const StitchConfig& cfg) {
+    const double unit = cam.depth_unit_mm;
+    const auto d_min = static_cast<uint16_t>(std::clamp(std::ceil((cam.height_mm - cfg.max_height_mm) / unit), 1.0, 65535.0));
+    const auto d_max = static_cast<uint16_t>(std::clamp(std::floor((cam.height_mm - cfg.min_height_mm) / unit), 1.0, 65535.0));
+    uint16_t nearest = 65535, farthest = 0;
+    for (int v = band.y; v < band.y + band.height; ++v) {
+        const uint16_t* row = frame.depth.ptr<uint16_t>(v);
+        for (int u = band.x; u < band.x + band.width; ++u) {
+            const uint16_t d = row[u];
+            const bool ok = d >= d_min && d <= d_max; // branch-free: vectorised
+            nearest = std::min(nearest, ok ? d : uint16_t{65535});
+            farthest = std::max(farthest, ok ? d : uint16_t{0});
+        }
+    }
+    if (farthest == 0)
+        return {cfg.min_height_mm, cfg.max_height_mm};
+    return {cam.height_mm - farthest * unit, cam.height_mm - nearest * unit};
 }
 
 // How one frame is splatted into a grid.
@@ -255,6 +284,37 @@ void fill_sampling_gaps(OrthoGrid& grid) {
     }
 }
 
+// Sorts by `value` (finite floats), stable: an LSD radix sort on the
+// order-preserving bit pattern, three 11-bit digits. The seeds of a fill are
+// ~80,000 a mosaic; std::sort took 3.8 ms of them, this ~0.5 ms. (The
+// standard library has no radix sort; this is the textbook one.)
+template <class T>
+void sort_by_value(std::vector<T>& items) {
+    const size_t n = items.size();
+    std::vector<uint32_t> key(n);
+    for (size_t i = 0; i < n; ++i) {
+        uint32_t bits;
+        std::memcpy(&bits, &items[i].value, sizeof bits);
+        key[i] = (bits & 0x80000000u) ? ~bits : bits | 0x80000000u; // negatives reversed, below positives
+    }
+    std::vector<T> items_tmp(n);
+    std::vector<uint32_t> key_tmp(n);
+    for (int shift = 0; shift < 32; shift += 11) {
+        std::array<size_t, 2049> start{};
+        for (size_t i = 0; i < n; ++i)
+            ++start[((key[i] >> shift) & 0x7ffu) + 1];
+        for (size_t d = 1; d < start.size(); ++d)
+            start[d] += start[d - 1];
+        for (size_t i = 0; i < n; ++i) {
+            const size_t at = start[(key[i] >> shift) & 0x7ffu]++;
+            items_tmp[at] = items[i];
+            key_tmp[at] = key[i];
+        }
+        items.swap(items_tmp);
+        key.swap(key_tmp);
+    }
+}
+
 // Fills unknown heights from known neighbours, lowest first (a priority
 // flood): holes beside caps are the casing the cap hid (occlusion) or
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
@@ -290,7 +350,7 @@ void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, in
     // A filled cell takes its seed's value unchanged, so processing the seeds
     // from the lowest up, each flooding breadth-first within reach, is the
     // priority flood without a heap: every cell is filled once.
-    std::sort(seeds.begin(), seeds.end(), [](const Seed& x, const Seed& y) { return x.value < y.value; });
+    sort_by_value(seeds);
     std::vector<std::pair<int, int>> frontier, next; // (index, distance)
     for (const Seed& seed : seeds) {
         frontier.assign(1, {seed.index, 0});
@@ -347,24 +407,30 @@ cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
     return filled;
 }
 
-// The mean gray value of a matching grid, holes set to the mean of what was
-// seen so they neither add nor remove correlation.
-cv::Mat1f grid_image(const OrthoGrid& grid) {
-    cv::Mat1f img(grid.raster.height, grid.raster.width, 0.0f);
+// The mean gray value of the cells of `rect` of a matching grid, 8-bit
+// (rounded as convertTo rounds), holes set to the mean of the whole grid
+// so they neither add nor remove correlation.
+cv::Mat1b grid_image(const OrthoGrid& grid, const cv::Rect& rect) {
     double sum = 0;
-    int n = 0;
-    for (int r = 0; r < img.rows; ++r)
-        for (int c = 0; c < img.cols; ++c)
-            if (grid.count(r, c) > 0) {
-                img(r, c) = grid.value_sum(r, c) / grid.count(r, c);
-                sum += img(r, c);
+    long n = 0;
+    for (int r = 0; r < grid.raster.height; ++r) {
+        const float* vs = grid.value_sum.ptr<float>(r);
+        const float* cn = grid.count.ptr<float>(r);
+        for (int c = 0; c < grid.raster.width; ++c)
+            if (cn[c] > 0) {
+                sum += vs[c] / cn[c];
                 ++n;
             }
-    const float mean = n ? static_cast<float>(sum / n) : 0.0f;
-    for (int r = 0; r < img.rows; ++r)
-        for (int c = 0; c < img.cols; ++c)
-            if (grid.count(r, c) <= 0)
-                img(r, c) = mean;
+    }
+    const uint8_t hole = cv::saturate_cast<uint8_t>(n ? static_cast<float>(sum / static_cast<double>(n)) : 0.0f);
+    cv::Mat1b img(rect.height, rect.width);
+    for (int r = 0; r < rect.height; ++r) {
+        const float* vs = grid.value_sum.ptr<float>(rect.y + r) + rect.x;
+        const float* cn = grid.count.ptr<float>(rect.y + r) + rect.x;
+        uint8_t* out = img.ptr<uint8_t>(r);
+        for (int c = 0; c < rect.width; ++c)
+            out[c] = cn[c] > 0 ? cv::saturate_cast<uint8_t>(vs[c] / cn[c]) : hole;
+    }
     return img;
 }
 
@@ -380,10 +446,10 @@ struct PairMatch {
 // Matches `strip` rows of frame `src` in frame `dst` in the orthographic
 // domain and returns the measured c[dst] - c[src] in bed mm. `rows_in_bed`
 // gets how many template rows lie inside the bed region.
-PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Point2d cam_src, int strip_top,
-                            int strip_rows, const Frame& dst, const cv::Mat1b& gray_dst, cv::Point2d cam_dst,
-                            const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
-                            int& rows_in_bed) {
+PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightSpan h_src, cv::Point2d cam_src,
+                            int strip_top, int strip_rows, const Frame& dst, const cv::Mat1b& gray_dst,
+                            HeightSpan h_dst, cv::Point2d cam_dst, const PinholeCamera& cam,
+                            const BedRegion& region, const StitchConfig& cfg, int& rows_in_bed) {
     // One grid cell ~ `match_cell_px` frame pixels at the casing: cells
     // average the pixels that land in them (a low-pass; splatting only
     // every n-th pixel instead aliases the texture: measured, it costs
@@ -415,7 +481,9 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     wide.width = std::max(1, static_cast<int>((tx1 - tx0) / s));
     wide.height = std::max(1, static_cast<int>((y_hi - y_lo) / s));
     OrthoGrid ga(wide);
-    cv::Rect win = frame_window(cam, cam_src, tx0, tx1, y_lo, y_hi, cfg.min_height_mm, cfg.max_height_mm);
+    // (The grid allows for any plausible height; the pixel window only for
+    // the heights this frame sees: pixels outside it land outside the grid.)
+    cv::Rect win = frame_window(cam, cam_src, tx0, tx1, y_lo, y_hi, h_src.lo_mm, h_src.hi_mm);
     const int r0 = std::max(win.y, strip_top), r1 = std::min(win.y + win.height, strip_end);
     if (r1 <= r0 || win.width <= 0) {
         out.match.reason = "the strip sees too little of the bed region";
@@ -430,8 +498,12 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     // The longest run of rows at least half filled is the template.
     // (Gaps of the pixel pitch are not filled on matching grids.)
     int best_start = 0, best_len = 0;
+    const auto filled_cells = [&](int r) {
+        const float* cn = ga.count.ptr<float>(r);
+        return static_cast<int>(std::count_if(cn, cn + wide.width, [](float x) { return x > 0; }));
+    };
     for (int r = 0, start = 0, len = 0; r <= wide.height; ++r) {
-        const bool filled = r < wide.height && cv::countNonZero(ga.count.row(r) > 0) * 2 >= wide.width;
+        const bool filled = r < wide.height && filled_cells(r) * 2 >= wide.width;
         if (filled) {
             if (len++ == 0)
                 start = r;
@@ -451,7 +523,7 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     Raster tr = wide;
     tr.y0_mm = wide.y0_mm + best_start * s;
     tr.height = best_len;
-    const cv::Mat1f templ = grid_image(ga)(cv::Rect(0, best_start, wide.width, best_len)).clone();
+    const cv::Mat1b templ8 = grid_image(ga, cv::Rect(0, best_start, wide.width, best_len));
 
     const int mx = static_cast<int>(std::ceil(cfg.search_x_mm / s));
     const int my = static_cast<int>(std::ceil(cfg.search_y_mm / s));
@@ -463,14 +535,12 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
     OrthoGrid gb(sr);
     splat(dst,
           frame_window(cam, cam_dst, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
-                       cfg.min_height_mm, cfg.max_height_mm),
+                       h_dst.lo_mm, h_dst.hi_mm),
           SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst, false}, gb);
     // Sampling gaps stay holes here: holes take the mean gray value, which
     // adds nothing to the correlation, and filling them costs more than it helps.
 
-    cv::Mat1b search8, templ8;
-    grid_image(gb).convertTo(search8, CV_8U);
-    templ.convertTo(templ8, CV_8U);
+    const cv::Mat1b search8 = grid_image(gb, cv::Rect(0, 0, sr.width, sr.height));
     out.match = match_template(search8, templ8, cfg.min_score);
     // Template content at grid (0,0) lies at bed (tr.x0, tr.y0) by the source
     // frame's assumed position and at (sr.x0 + shift*s) by the destination's:
@@ -484,20 +554,21 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, cv::Poi
 // the top strip of frame b found in frame a: the one whose footprint lies
 // nearer the middle of the bed first (over the far half of the rail the
 // bottom strips look past the last bin), the other if that one fails.
-PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, const Frame& b, const cv::Mat1b& gray_b,
-                           cv::Point2d cam_a, cv::Point2d cam_b, const PinholeCamera& cam,
-                           const BedRegion& region, const StitchConfig& cfg) {
+PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h_a, const Frame& b,
+                           const cv::Mat1b& gray_b, HeightSpan h_b, cv::Point2d cam_a, cv::Point2d cam_b,
+                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg) {
     const int strip = std::clamp(cfg.strip_px, 8, cam.height / 2);
     const double mid_strip_v = 0.5 * strip - cam.cy; // strip centre from the optical axis, px (top strip)
     const double bed_middle = 0.5 * (region.y_min_mm + region.y_max_mm);
     const double bottom_y = cam_a.y - mid_strip_v * cam.height_mm / cam.fy;
     const double top_y = cam_b.y + mid_strip_v * cam.height_mm / cam.fy;
     auto bottom = [&](int& rows) {
-        return match_strip_ortho(a, gray_a, cam_a, cam.height - strip, strip, b, gray_b, cam_b, cam, region, cfg,
-                                 rows);
+        return match_strip_ortho(a, gray_a, h_a, cam_a, cam.height - strip, strip, b, gray_b, h_b, cam_b, cam,
+                                 region, cfg, rows);
     };
     auto top = [&](int& rows) {
-        PairMatch m = match_strip_ortho(b, gray_b, cam_b, 0, strip, a, gray_a, cam_a, cam, region, cfg, rows);
+        PairMatch m =
+            match_strip_ortho(b, gray_b, h_b, cam_b, 0, strip, a, gray_a, h_a, cam_a, cam, region, cfg, rows);
         m.step_mm = -m.step_mm;
         return m;
     };
@@ -587,12 +658,20 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     // Samples frame fi at the surface point above cell (r, c) at height h;
     // false if the point projects outside the frame, or (when `check`) a
     // nearer surface blocks the frame's view of it.
-    auto sample = [&](size_t fi, int r, int c, float h, bool check, cv::Vec3b& out) {
+    // (Per column and per row and frame, the bed offsets are computed once;
+    // the arithmetic per cell is as it was, so the colours are too.)
+    std::vector<double> col_x(static_cast<size_t>(R.width));
+    for (int c = 0; c < R.width; ++c)
+        col_x[static_cast<size_t>(c)] = R.x_of(c);
+    std::vector<float> row_dy(n); // fy * (bed y of the row - frame's y), for the row being coloured
+    auto sample = [&](size_t fi, int c, float h, bool check, cv::Vec3b& out) {
         const float inv_z = 1.0f / (height_mm - h);
-        const float u = cx + fx * static_cast<float>(R.x_of(c) - cams[fi].x) * inv_z;
-        const float v = cy + fy * static_cast<float>(R.y_of(r) - cams[fi].y) * inv_z;
-        const int u0 = static_cast<int>(std::floor(u)), v0 = static_cast<int>(std::floor(v));
-        if (u0 < 0 || v0 < 0 || u0 + 1 >= cam.width || v0 + 1 >= cam.height)
+        const float u = cx + fx * static_cast<float>(col_x[static_cast<size_t>(c)] - cams[fi].x) * inv_z;
+        const float v = cy + row_dy[fi] * inv_z;
+        if (!(u >= 0.0f && v >= 0.0f)) // then truncation is floor
+            return false;
+        const int u0 = static_cast<int>(u), v0 = static_cast<int>(v);
+        if (u0 + 1 >= cam.width || v0 + 1 >= cam.height)
             return false;
         if (check) {
             const uint16_t d = frames[fi].depth.at<uint16_t>(static_cast<int>(v + 0.5f), static_cast<int>(u + 0.5f));
@@ -615,8 +694,10 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     std::vector<size_t> by_nadir(n);
     for (int r = 0; r < R.height; ++r) {
         const double y = R.y_of(r);
-        for (size_t i = 0; i < n; ++i)
+        for (size_t i = 0; i < n; ++i) {
             by_nadir[i] = i;
+            row_dy[i] = fy * static_cast<float>(y - cams[i].y);
+        }
         std::sort(by_nadir.begin(), by_nadir.end(),
                   [&](size_t a, size_t b) { return std::abs(cams[a].y - y) < std::abs(cams[b].y - y); });
         auto* out = m.rgb.ptr<cv::Vec3b>(r);
@@ -625,14 +706,14 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
         for (int c = 0; c < R.width; ++c) {
             const float h = hrow[c];
             if (!std::isnan(h) && orow[c] != 255 && !m.filled.at<uint8_t>(r, c)) {
-                sample(orow[c], r, c, h, false, out[c]);
+                sample(orow[c], c, h, false, out[c]);
                 continue;
             }
             unknown += std::isnan(h);
             const float hh = std::isnan(h) ? 0.0f : h;
             bool done = false;
             for (size_t k = 0; k < std::min<size_t>(n, 4) && !done; ++k)
-                done = sample(by_nadir[k], r, c, hh, true, out[c]);
+                done = sample(by_nadir[k], c, hh, true, out[c]);
             if (!done)
                 hidden.emplace_back(r, c);
         }
@@ -864,14 +945,20 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         cv::cvtColor(frames[i].rgb(band), dst, cv::COLOR_BGR2GRAY);
     }
 
+    std::vector<HeightSpan> spans(n, HeightSpan{config.min_height_mm, config.max_height_mm});
+    if (config.method == StitchMethod::Orthographic)
+        for (size_t i = 0; i < n; ++i)
+            spans[i] = frame_heights(frames[i], band, camera, config);
+
     std::vector<PairOffset> pairs(n - 1);
     std::vector<double> step_x(n - 1), step_y(n - 1);
     std::vector<uint8_t> use(n - 1);
     std::vector<std::string> warnings;
     for (size_t i = 0; i + 1 < n; ++i) {
         const PairMatch pm = config.method == StitchMethod::Orthographic
-                                 ? match_pair_ortho(frames[i], gray[i], frames[i + 1], gray[i + 1], reported[i],
-                                                    reported[i + 1], camera, region, config)
+                                 ? match_pair_ortho(frames[i], gray[i], spans[i], frames[i + 1], gray[i + 1],
+                                                    spans[i + 1], reported[i], reported[i + 1], camera, region,
+                                                    config)
                                  : match_pair_frames(gray[i], gray[i + 1], reported[i], reported[i + 1], camera,
                                                      config);
         PairOffset& po = pairs[i];

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <sstream>
 #include <utility>
 
@@ -504,8 +505,8 @@ std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& d
         {"observations.csv",
          "SELECT o.mushroom_id, s.scan_id, s.started_at, o.x_dmm / 10.0 AS x_mm, o.y_dmm / 10.0 AS y_mm, "
          "o.diameter_dmm / 10.0 AS diameter_mm, o.feret_dmm / 10.0 AS feret_mm, o.height_dmm / 10.0 AS height_mm, "
-         "o.area_mm2, o.flatness_milli / 1000.0 AS flatness FROM observations o JOIN scans s ON s.seq = o.scan "
-         "ORDER BY o.scan, o.mushroom_id"},
+         "o.area_mm2, o.flatness_milli / 1000.0 AS flatness, o.outline AS outline_radius_mm FROM observations o "
+         "JOIN scans s ON s.seq = o.scan ORDER BY o.scan, o.mushroom_id"},
         {"events.csv", "SELECT s.scan_id, e.mushroom_id, e.kind FROM events e JOIN scans s ON s.seq = e.scan "
                        "ORDER BY e.id"},
     };
@@ -516,16 +517,33 @@ std::vector<std::pair<std::string, long>> GrowthDb::export_csv(const fs::path& d
         std::ostringstream csv;
         long rows = 0;
         bool header = false;
+        std::vector<char> is_outline;
         while (s.step()) {
             const int n = s.columns();
             if (!header) {
-                for (int c = 0; c < n; ++c)
+                for (int c = 0; c < n; ++c) {
                     csv << (c ? "," : "") << s.column_name(c);
+                    is_outline.push_back(s.column_name(c) == "outline_radius_mm");
+                }
                 csv << "\n";
                 header = true;
             }
-            for (int c = 0; c < n; ++c)
-                csv << (c ? "," : "") << csv_field(s.text(c));
+            for (int c = 0; c < n; ++c) {
+                csv << (c ? "," : "");
+                if (is_outline[static_cast<size_t>(c)]) {
+                    // The stored bytes as radii in mm, space-separated: one
+                    // field a spreadsheet keeps whole and a script splits.
+                    std::string radii;
+                    char buf[16];
+                    for (const double r : decode_outline(s.blob(c))) {
+                        std::snprintf(buf, sizeof buf, "%s%.1f", radii.empty() ? "" : " ", r);
+                        radii += buf;
+                    }
+                    csv << radii;
+                } else {
+                    csv << csv_field(s.text(c));
+                }
+            }
             csv << "\n";
             ++rows;
         }

@@ -333,8 +333,22 @@ TEST_CASE("capwatch replay fills the growth database once, and mushrooms, histor
     std::string header, first;
     std::getline(obs, header);
     std::getline(obs, first);
-    CHECK(header == "mushroom_id,scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness");
-    CHECK(std::count(first.begin(), first.end(), ',') == 9);
+    CHECK(header == "mushroom_id,scan_id,started_at,x_mm,y_mm,diameter_mm,feret_mm,height_mm,area_mm2,flatness,"
+                    "outline_radius_mm");
+    CHECK(std::count(first.begin(), first.end(), ',') == 10);
+    // The outline: the same 16 radii as the history gives, space-separated.
+    // Find this mushroom's first observation in the CSV.
+    std::string row = first;
+    while (row.rfind(std::to_string(id) + ",", 0) != 0 && std::getline(obs, row)) {
+    }
+    REQUIRE(row.rfind(std::to_string(id) + ",", 0) == 0);
+    std::istringstream outline(row.substr(row.rfind(',') + 1));
+    std::vector<double> csv_radii;
+    for (double radius; outline >> radius;)
+        csv_radii.push_back(radius);
+    REQUIRE(csv_radii.size() == radii.size());
+    for (size_t k = 0; k < radii.size(); ++k)
+        CHECK(csv_radii[k] == Approx(radii[k]).margin(0.05));
     for (const char* f : {"scans.csv", "mushrooms.csv", "events.csv"})
         CHECK(fs::is_regular_file(csv_dir / f));
 }

@@ -42,6 +42,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.min_cap_edge_mm = s.min_cap_edge_mm;
     c.cap_colour_share = s.cap_colour_share;
     c.min_dynamic_mm = s.min_dynamic_mm;
+    c.split_min_dynamic_mm = s.split_min_dynamic_mm;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;

@@ -50,8 +50,12 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     const double stitch_ms = ms_since(t_stitch);
 
     const auto t_segment = Clock::now();
-    out.segmentation = pipeline::segment(out.mosaic.rgb, out.mosaic.height_mm, out.mosaic.raster,
-                                         to_pipeline(config.segment));
+    const pipeline::SegmentConfig segment_config = to_pipeline(config.segment);
+    out.segmentation = pipeline::segment(out.mosaic.rgb, out.mosaic.height_mm, out.mosaic.raster, segment_config);
+    // Our tracker's prior: caps the previous scan told apart stay apart.
+    if (tracker && tracker->config().method == pipeline::TrackMethod::Bed)
+        pipeline::split_by_previous(out.segmentation, tracker->previous_labels(), tracker->previous_established(),
+                                    out.mosaic.raster, segment_config);
     const double segment_ms = ms_since(t_segment);
 
     const auto t_track = Clock::now();

@@ -232,6 +232,7 @@ void Tracker::open_new_tracks(const cv::Mat& labels, const std::vector<CapMeasur
         tr.centre_mm = {caps[c].x_mm, caps[c].y_mm};
         tr.diameter_mm = caps[c].diameter_mm;
         tr.last_seen_scan = m_scan;
+        tr.scans_seen = 1;
         m_tracks.push_back(tr);
         out.id_of_label[static_cast<size_t>(caps[c].label)] = tr.id;
         out.events.push_back({tr.id, TrackEventKind::Appeared});
@@ -240,11 +241,24 @@ void Tracker::open_new_tracks(const cv::Mat& labels, const std::vector<CapMeasur
     m_previous_ids = out.id_of_label;
 }
 
+std::vector<char> Tracker::previous_established() const {
+    std::unordered_map<int, int> seen;
+    for (const Track& t : m_tracks)
+        seen[t.id] = t.scans_seen;
+    std::vector<char> out(m_previous_ids.size(), 0);
+    for (size_t label = 1; label < m_previous_ids.size(); ++label) {
+        const auto it = seen.find(m_previous_ids[label]);
+        out[label] = it != seen.end() && it->second >= 2;
+    }
+    return out;
+}
+
 // A track takes this scan's cap.
 void Tracker::claim(Track& track, const CapMeasurement& cap, TrackUpdate& out) const {
     track.centre_mm = {cap.x_mm, cap.y_mm};
     track.diameter_mm = cap.diameter_mm;
     track.last_seen_scan = m_scan;
+    ++track.scans_seen;
     track.missed = 0;
     track.state = TrackState::Growing;
     out.id_of_label[static_cast<size_t>(cap.label)] = track.id;

@@ -50,9 +50,9 @@ TEST_CASE("Tracking across a picking session keeps one id per mushroom", "[sim][
     REQUIRE(bed.harvests > 10);
     CHECK(bed.idf1 >= 0.97);                 // the issue's target
     CHECK(bed.harvest_recall() >= 0.9);      // picked caps called harvested in the scan they went
-    // The target is 0.97; what this reaches is bounded by missed pins at the
-    // 80 mm2 floor (a single missed scan breaks a track's consistency); the
-    // README says so.
-    CHECK(bed.consistency() >= 0.93);
+    // The issue's target. (A single missed scan breaks a track's
+    // consistency; the split of caps the previous scan told apart keeps
+    // most pins beside a cap from being missed.)
+    CHECK(bed.consistency() >= 0.97);
     CHECK(bed.id_switches <= 3);
 }

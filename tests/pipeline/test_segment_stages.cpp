@@ -269,3 +269,93 @@ TEST_CASE("segment finds every cap of a synthetic bed, none on the rim, by both 
         CHECK(used.size() == bed.domes.size());
     }
 }
+
+namespace {
+
+// A segmentation of `height` whose instances are exactly `labels`.
+Segmentation segmentation_of(const cv::Mat1i& labels, const cv::Mat1f& height, const Raster& raster) {
+    Segmentation s;
+    s.labels = labels.clone();
+    s.height = height;
+    s.flood_height = height;
+    s.caps = measure_caps(s.labels, height, raster);
+    return s;
+}
+
+} // namespace
+
+TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where the last scan saw two caps", "[segment][track]") {
+    // A 36 mm cap and a 12 mm pin touching its side, lower than its flank.
+    SyntheticBed bed;
+    bed.width_mm = 120;
+    bed.height_mm = 100;
+    bed.domes = {{50, 50, 36, 26, 10}, {75, 50, 12, 9, 4}};
+    const auto m = render_bed(bed);
+    const cv::Mat1i truth = m.truth;
+    const cv::Mat1f height = m.height;
+    const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255;
+    const std::vector<char> both = {0, 1, 1}, pin_new = {0, 1, 0};
+    SegmentConfig config;
+
+    SECTION("both caps established: split into the two, each close to its truth") {
+        Segmentation s = segmentation_of(merged, height, m.raster);
+        REQUIRE(s.caps.size() == 1);
+        CHECK(split_by_previous(s, truth, both, m.raster, config) == 1);
+        REQUIRE(s.caps.size() == 2);
+        CHECK(s.split_by_previous == 1);
+        for (int id = 1; id <= 2; ++id) {
+            const int l = capwatch::testing::label_on(s.labels, truth, id);
+            REQUIRE(l > 0);
+            CHECK(capwatch::testing::iou_of(s.labels, l, truth, id) > 0.85);
+            CHECK(s.caps[static_cast<size_t>(l - 1)].label == l);
+        }
+        const CapMeasurement& pin = s.caps[static_cast<size_t>(capwatch::testing::label_on(s.labels, truth, 2) - 1)];
+        CHECK(pin.diameter_mm == Approx(12.0).margin(2.0));
+    }
+    SECTION("no previous scan, or one instance per previous cap: nothing changes") {
+        Segmentation s = segmentation_of(merged, height, m.raster);
+        CHECK(split_by_previous(s, cv::Mat(), both, m.raster, config) == 0);
+        Segmentation apart = segmentation_of(truth, height, m.raster);
+        CHECK(split_by_previous(apart, truth, both, m.raster, config) == 0);
+        CHECK(apart.caps.size() == 2);
+    }
+    SECTION("a one-scan piece must show a dome of its own: halves of one cap stay one cap") {
+        // The previous scan cut the big cap in two through its top.
+        cv::Mat1i halves = cv::Mat1i(truth == 1) / 255;
+        for (int y = 0; y < halves.rows; ++y)
+            for (int x = 50; x < halves.cols; ++x)
+                if (halves(y, x) == 1)
+                    halves(y, x) = 2;
+        const cv::Mat1i one = cv::Mat1i(truth == 1) / 255;
+        Segmentation s = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(s, halves, pin_new, m.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+        // It is the missing dome that decides: asked for none, it splits.
+        SegmentConfig lax = config;
+        lax.split_min_dynamic_mm = 0.0;
+        Segmentation cut = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(cut, halves, pin_new, m.raster, lax) == 1);
+        // With both halves established (an over-split that lasted), the
+        // shape test still has its say; two half discs are cap-shaped, so:
+        Segmentation again = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(again, halves, both, m.raster, config) == 1);
+    }
+    SECTION("a sliver is not a cap: the instance stays whole") {
+        // A strip 4 mm wide and 28 mm long across the cap: big enough to
+        // count, too long for its width.
+        cv::Mat1i sliver = cv::Mat1i(truth == 1) / 255;
+        for (int y = 36; y < 64; ++y)
+            for (int x = 56; x < 60; ++x)
+                if (sliver(y, x) == 1)
+                    sliver(y, x) = 2;
+        const cv::Mat1i one = cv::Mat1i(truth == 1) / 255;
+        Segmentation s = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(s, sliver, both, m.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+        // It is the shape that decides: allowed any elongation, it splits.
+        SegmentConfig lax = config;
+        lax.max_elongation = 10.0;
+        Segmentation again = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(again, sliver, both, m.raster, lax) == 1);
+    }
+}

@@ -193,3 +193,24 @@ TEST_CASE("paper tracker: IoU and Hungarian keep ids, and a single miss breaks t
     CHECK(id_at(u4, 2) != id_at(u1, 1)); // the paper's weakness the bed tracker fixes
     CHECK(id_at(u4, 1) == id_at(u1, 2));
 }
+
+TEST_CASE("bed tracker: a track is established once it was found in two scans", "[track]") {
+    Tracker t;
+    CHECK(t.previous_established().empty()); // no scan yet
+    auto [l1, c1] = scan_of({{50, 50, 20}, {120, 60, 30}});
+    t.update(l1, c1);
+    // After one scan nothing is established yet.
+    std::vector<char> e = t.previous_established();
+    REQUIRE(e.size() == 3);
+    CHECK_FALSE(e[1]);
+    CHECK_FALSE(e[2]);
+    // The same two and a new pin: the two are, the pin is not.
+    auto [l2, c2] = scan_of({{50, 50, 21}, {300, 300, 10}, {120, 60, 31}});
+    t.update(l2, c2);
+    e = t.previous_established();
+    REQUIRE(e.size() == 4);
+    CHECK(e[1]);
+    CHECK_FALSE(e[2]);
+    CHECK(e[3]);
+    CHECK(t.previous_labels().at<int>(300, 300) == 2);
+}

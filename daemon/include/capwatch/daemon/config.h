@@ -96,6 +96,7 @@ struct SegmentSettings {
     double min_cap_edge_mm = 3.0;
     double cap_colour_share = 0.22;
     double min_dynamic_mm = 1.5;
+    double split_min_dynamic_mm = 0.5;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

@@ -77,6 +77,9 @@ struct SegmentConfig {
                                          //   caps 0.92-0.955; on dense beds, seed 12, 0.96 left 22 caps
                                          //   split by depth noise, 0.94 four)
     double min_dome_mm = 1.5;            // an instance's top stands this far above its outline
+    double split_min_dynamic_mm = 0.5;   // split_by_previous: each piece's top this far above where
+                                         //   it meets the others (the previous scan vouches for
+                                         //   the pieces, so less than min_dynamic_mm)
     double max_hole_mm2 = 20.0;          // foreground holes up to this are filled (flecks, missing depth)
     double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
     double structure_level_mm = 1.5;     //   ("level": height changes less than this per ~3 mm)
@@ -116,6 +119,9 @@ struct Segmentation {
     std::vector<std::string> warnings;  // degenerate input, explained
     int markers = 0;                    // markers found before validation
     int rejected = 0;                   // instances rejected (structure, not dome-shaped, specks)
+    int split_by_previous = 0;          // instances split by split_by_previous()
+    cv::Mat1f height;                   // watershed: height above the casing the caps were measured on ...
+    cv::Mat1f flood_height;             //   ... and the surface the flood ran on (for split_by_previous)
 };
 
 // Called at each stage boundary with the name of the stage just finished, so
@@ -213,6 +219,21 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const Se
 // Measurements of every label 1..max of `labels` (CV_32S); `height` as from
 // preprocess(). Labels with no pixels get area 0.
 std::vector<CapMeasurement> measure_caps(const cv::Mat& labels, const cv::Mat1f& height, const Raster& raster);
+
+// Temporal split (beyond the paper): mushrooms neither move nor merge, so
+// an instance that covers most of two or more instances of the previous
+// scan is caps the flood could not tell apart this time (a pin beside a
+// cap whose union looks like one disc; two caps grown into each other's
+// shade). It is split by a marker watershed on the flood surface, from the
+// previous instances' pixels inside it, and every cap is measured again.
+// `previous_labels`: the previous scan's labels on the same raster (CV_32S;
+// empty: nothing to do). Pieces under `min_cap_area_mm2` undo the split.
+// A piece from a previous cap that was not `established` (found in two
+// scans or more: a one-scan over-split is not) must also show a dome of its
+// own, `split_min_dynamic_mm` above where it meets the others. Returns the
+// number of instances split. Watershed segmentations only.
+int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const std::vector<char>& established,
+                      const Raster& raster, const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

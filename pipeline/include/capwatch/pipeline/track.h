@@ -58,6 +58,7 @@ struct Track {
     double diameter_mm = 0;  // last seen
     int last_seen_scan = 0;  // update() count when last seen
     int missed = 0;          // scans since then
+    int scans_seen = 0;      // scans it was found in (restored tracks: 0, unknown)
 };
 
 struct TrackUpdate {
@@ -76,6 +77,13 @@ public:
     // Tracks still open (growing, missing, or harvested and re-claimable).
     const std::vector<Track>& tracks() const { return m_tracks; }
     int next_id() const { return m_next_id; }
+    // The last scan's labels (CV_32S; empty before the first update):
+    // split_by_previous() takes its caps apart where this scan merged them.
+    const cv::Mat& previous_labels() const { return m_previous_labels; }
+    // Per label of previous_labels(): 1 where its track had been found in
+    // two scans or more by then (a piece of a one-scan over-split has not).
+    std::vector<char> previous_established() const;
+    const TrackConfig& config() const { return m_config; }
     // Restores a track (from the growth database) before the first update().
     void restore(const Track& track);
 

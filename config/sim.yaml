@@ -64,6 +64,8 @@ simulator:
   scenario: default        # default | dense
   seed: 1
   start_h: 26.0            # bed time of the first scan, h after the flush began
+  stall_grab: 0            # fault injection: the n-th grab stalls (0: never) ...
+  stall_s: 0.0             #   ... this long; past camera.grab_timeout_s it times out
 
 schedule:
   interval_min: 10.0

@@ -155,6 +155,8 @@ SimulatorConfig parse_simulator(const YamlMap& y) {
     s.seed = y.integer("seed", 0, 2147483647, static_cast<int>(s.seed));
     s.start_h = y.number("start_h", 0.0, 10000.0, s.start_h);
     s.bed_time_scale = y.number("bed_time_scale", 0.0, 1e6, s.bed_time_scale);
+    s.stall_grab = y.integer("stall_grab", 0, 2147483647, s.stall_grab);
+    s.stall_s = y.number("stall_s", 0.0, 3600.0, s.stall_s);
     y.reject_unknown_keys();
     return s;
 }

@@ -51,6 +51,8 @@ Hardware::Hardware(const Config& config, drivers::RailLog rail_log) : m_world(st
         camera.sim_camera = std::make_shared<sim::SimCamera>(to_sim(config.camera));
         camera.sim_bed_time_h = [world] { return world->bed_time_h; };
         camera.sim_scan_index = [world] { return world->scan_index; };
+        camera.sim_stall_grab = config.simulator.stall_grab;
+        camera.sim_stall_s = config.simulator.stall_s;
     } else if (config.camera.backend == "replay") {
         m_world->set = storage::CaptureSet::open(config.camera.replay_set);
         m_world->scan_ids = m_world->set->scan_ids();

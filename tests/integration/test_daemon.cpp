@@ -69,6 +69,7 @@ public:
                 if (n > 0) {
                     const std::lock_guard lock(m_mutex);
                     m_messages.emplace_back(buf, static_cast<size_t>(n));
+                    m_received.push_back(std::chrono::steady_clock::now());
                 }
             }
         });
@@ -95,6 +96,15 @@ public:
         return false;
     }
     const fs::path& path() const { return m_path; }
+    // When each message containing `text` came, in seconds since the first message.
+    std::vector<double> seconds_of(const std::string& text) {
+        const std::lock_guard lock(m_mutex);
+        std::vector<double> out;
+        for (size_t i = 0; i < m_messages.size(); ++i)
+            if (m_messages[i].find(text) != std::string::npos)
+                out.push_back(std::chrono::duration<double>(m_received[i] - m_received.front()).count());
+        return out;
+    }
 
 private:
     fs::path m_path;
@@ -102,6 +112,7 @@ private:
     std::atomic<bool> m_quit{false};
     std::mutex m_mutex;
     std::vector<std::string> m_messages;
+    std::vector<std::chrono::steady_clock::time_point> m_received;
     std::thread m_reader;
 };
 
@@ -199,6 +210,41 @@ TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per sc
     REQUIRE(scans.size() == 2);
     CHECK(scans[1].mushrooms > 100);
     CHECK(fs::is_regular_file(dir / "state" / "exports" / "000002" / "scan.json"));
+}
+
+TEST_CASE("capwatchd: a grab that hangs stops the watchdog pings until it returns", "[cli][daemon][fault]") {
+    TempDir dir("capwatchd");
+    // The self-test's grab is the first; the 6th is stop 4 of the scan. It
+    // stalls 3 s, inside a 5 s grab timeout: the scan completes.
+    std::string rig = kRig;
+    rig.replace(rig.find("  start_h: 36.0\n"), 15, "  start_h: 36.0\n  stall_grab: 6\n  stall_s: 3.0\n");
+    rig.replace(rig.find("camera:\n"), 8, "camera:\n  grab_timeout_s: 5.0\n");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "1"}, sock.path(), dir / "log.txt", true);
+    const int rc = d.wait(std::chrono::seconds(60));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    REQUIRE(rc == 0);
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    const std::vector<double> pings = sock.seconds_of("WATCHDOG=1");
+    REQUIRE(pings.size() >= 4);
+    // One silence as long as the stall, while the scan was at that stop;
+    // everywhere else the pings come at least every second (WATCHDOG_USEC/2
+    // from the waiting loop, each step during capture).
+    double longest = 0;
+    int long_gaps = 0;
+    for (size_t i = 1; i < pings.size(); ++i) {
+        const double gap = pings[i] - pings[i - 1];
+        longest = std::max(longest, gap);
+        long_gaps += gap > 1.5;
+    }
+    CHECK(longest >= 2.8);
+    CHECK(longest < 4.0);
+    CHECK(long_gaps == 1);
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    REQUIRE(db.scans().size() == 1);
+    CHECK(db.scans()[0].status != "failed");
 }
 
 TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and never says READY", "[cli][daemon][bad-input]") {

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdio>
 #include <mutex>
+#include <thread>
 
 namespace capwatch::drivers {
 
@@ -77,7 +78,16 @@ public:
         m_renderer = std::make_unique<sim::BedRenderer>(*m_opt.sim_model, *m_opt.sim_camera);
     }
     void open() override {}
-    FramePtr grab(double rail_mm, std::chrono::milliseconds) override {
+    FramePtr grab(double rail_mm, std::chrono::milliseconds timeout) override {
+        if (++m_grabs == static_cast<uint64_t>(std::max(0, m_opt.sim_stall_grab)) && m_opt.sim_stall_s > 0) {
+            const auto stall = std::chrono::duration<double>(m_opt.sim_stall_s);
+            if (stall > timeout) {
+                std::this_thread::sleep_for(timeout);
+                throw CameraError(CameraError::Kind::Timeout, "camera sim: no frame within " +
+                                                                  std::to_string(timeout.count()) + " ms (stall fault)");
+            }
+            std::this_thread::sleep_for(stall);
+        }
         const int scan = m_opt.sim_scan_index();
         if (!m_scene || m_scene->scan_index != scan)
             m_scene = std::make_unique<sim::SimScene>(
@@ -107,6 +117,7 @@ private:
     std::unique_ptr<sim::BedRenderer> m_renderer;
     std::unique_ptr<sim::SimScene> m_scene;
     uint64_t m_frames = 0;
+    uint64_t m_grabs = 0;
 };
 
 using Factory = std::unique_ptr<Camera> (*)(const CameraOptions&);

@@ -108,6 +108,8 @@ struct SimulatorConfig {
     long long seed = 1;
     double start_h = 26.0;
     double bed_time_scale = 1.0;        // capwatchd on the simulator: bed seconds per real second
+    int stall_grab = 0;                 // fault: the n-th grab of the simulated camera stalls ...
+    double stall_s = 0;                 //   ... this long (past camera.grab_timeout_s: a timeout)
 };
 
 struct ScheduleConfig {

@@ -85,6 +85,11 @@ struct CameraOptions {
     std::shared_ptr<const sim::SimCamera> sim_camera;
     std::function<double()> sim_bed_time_h;
     std::function<int()> sim_scan_index;
+    // sim faults, as SITL injects them: the n-th grab (1-based, over the
+    // camera's life; 0 never) stalls this long before its frame, or times
+    // out when that is longer than the grab's timeout.
+    int sim_stall_grab = 0;
+    double sim_stall_s = 0;
 };
 
 std::unique_ptr<Camera> make_camera(const std::string& backend, const CameraOptions& options);

@@ -96,6 +96,7 @@ segment:
 
 schedule:
   interval_min: 10.0
+  processing_stall_s: 0      # processing a scan longer holds back the watchdog (0: 2 intervals, >= 60 s)
 
 storage:
   state_dir: /var/lib/capwatch

@@ -69,6 +69,7 @@ simulator:
 
 schedule:
   interval_min: 10.0
+  processing_stall_s: 0      # processing a scan longer holds back the watchdog (0: 2 intervals, >= 60 s)
 
 storage:
   state_dir: capwatch-state   # relative paths are taken from the working directory

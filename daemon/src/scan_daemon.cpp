@@ -184,12 +184,14 @@ void ScanDaemon::set_activity(std::string Activity::*which, std::string text) {
 }
 
 void ScanDaemon::watchdog() {
-    const double limit_s = std::max(60.0, 2 * 60.0 * m_config.schedule.interval_min);
+    const double limit_s = m_config.schedule.processing_stall_s > 0
+                               ? m_config.schedule.processing_stall_s
+                               : std::max(60.0, 2 * 60.0 * m_config.schedule.interval_min);
     const double busy_s = m_worker.busy_s();
     if (busy_s > limit_s) {
         // No ping: systemd's watchdog restarts a daemon whose processing hangs.
         if (!m_stall_logged.exchange(true))
-            spdlog::error("processing has run {:.0f} s (over {:.0f} s): watchdog pings held back", busy_s, limit_s);
+            spdlog::error("processing has run {:.1f} s (over {:.1f} s): watchdog pings held back", busy_s, limit_s);
         return;
     }
     m_stall_logged = false;

@@ -247,6 +247,44 @@ TEST_CASE("capwatchd: a grab that hangs stops the watchdog pings until it return
     CHECK(db.scans()[0].status != "failed");
 }
 
+TEST_CASE("capwatchd: processing that runs past schedule.processing_stall_s holds back the watchdog pings", "[cli][daemon][fault]") {
+    // A 0.35 mm/px mosaic of the small camera's frames takes over a second
+    // to process here (0.8 s where it is fastest), against a 0.05 s limit.
+    // Slots are 12 s apart, so the loop is waiting, and pinging, while scan
+    // 1 is processed.
+    std::string rig = kRig;
+    rig.replace(rig.find("  mm_per_px: 4.0"), 16, "  mm_per_px: 0.35");
+    // The pings in the last 0.6 s of scan 1's processing (its STATUS is sent
+    // when the processing ends), and the log.
+    const auto run = [&](double stall_s) {
+        TempDir dir("capwatchd");
+        const fs::path cfg = write_config(dir.path(), "rig.yaml",
+                                          rig + "schedule:\n  interval_min: 0.2\n  processing_stall_s: " +
+                                              std::to_string(stall_s) + "\n");
+        NotifySocket sock(dir / "notify.sock");
+        Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", true);
+        REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
+        ::kill(d.pid, SIGTERM);
+        const int rc = d.wait(std::chrono::seconds(30));
+        const std::string log = read_file(dir / "log.txt");
+        INFO(log);
+        REQUIRE(rc == 0);
+        const std::vector<double> done = sock.seconds_of("last scan 000001");
+        REQUIRE(done.size() == 1);
+        const std::vector<double> pings = sock.seconds_of("WATCHDOG=1");
+        const auto late = std::count_if(pings.begin(), pings.end(),
+                                        [&](double t) { return t > done[0] - 0.6 && t < done[0]; });
+        return std::make_pair(static_cast<long>(late), log);
+    };
+    const auto [held, held_log] = run(0.05);
+    CHECK(held == 0);
+    CHECK_THAT(held_log, Contains("watchdog pings held back"));
+    // The same scan under the default limit (60 s): pinged throughout.
+    const auto [pinged, free_log] = run(0.0);
+    CHECK(pinged >= 1);
+    CHECK_THAT(free_log, !Contains("held back"));
+}
+
 TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and never says READY", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
     const fs::path cfg = write_config(dir.path(), "rig.yaml", "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\n");

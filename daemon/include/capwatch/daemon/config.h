@@ -115,6 +115,8 @@ struct SimulatorConfig {
 struct ScheduleConfig {
     double interval_min = 10.0;
     int reinit_after_failures = 3;      // consecutive failed scans before the drivers are re-initialised
+    double processing_stall_s = 0;      // a scan processing longer holds back the watchdog pings
+                                        //   (0: two intervals, at least 60 s)
 };
 
 // How long one tier of files beside the database is kept (0: no limit).

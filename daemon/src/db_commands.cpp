@@ -135,7 +135,7 @@ int run_mushrooms(const Config& config, const QueryOptions& opt) {
         std::printf("%6s  %-9s  %-20s  %-20s  %8s  %7s  %8s  %s\n", "id", "state", "first seen", "last seen",
                     "diam mm", "ht mm", "mm/h", "readiness");
     for (const auto& m : rows) {
-        const GrowthFigures g = growth_of(db.history(m.id));
+        const GrowthFigures g = growth_of(db, m.id);
         if (opt.format == OutputFormat::Json)
             list.push_back(mushroom_json(m, g));
         else if (opt.format == OutputFormat::Csv)

@@ -52,4 +52,8 @@ GrowthFigures growth_of(const std::vector<storage::ObservationRow>& history, con
     return g;
 }
 
+GrowthFigures growth_of(const storage::GrowthDb& db, int mushroom_id, const ReadinessRule& rule) {
+    return growth_of(db.recent_history(mushroom_id, rule.window_h * 3600.0), rule);
+}
+
 } // namespace capwatch::app

@@ -237,7 +237,7 @@ struct ApiServer::Impl {
                        Json list = Json::array();
                        const auto rows = d.mushrooms(state, after, limit);
                        for (const auto& m : rows)
-                           list.push_back(mushroom_json(m, growth_of(d.history(m.id))));
+                           list.push_back(mushroom_json(m, growth_of(d, m.id)));
                        if (static_cast<int>(rows.size()) == limit)
                            res.set_header("Link", "</api/v1/mushrooms?after=" + std::to_string(rows.back().id) +
                                                       "&limit=" + std::to_string(limit) +
@@ -251,7 +251,7 @@ struct ApiServer::Impl {
                        const auto m = d.mushroom(id);
                        if (!m)
                            throw HttpError{404, "no mushroom " + std::to_string(id)};
-                       Json j = mushroom_json(*m, growth_of(d.history(id)));
+                       Json j = mushroom_json(*m, growth_of(d, id));
                        j["history"] = "/api/v1/mushrooms/" + std::to_string(id) + "/history";
                        send_json(res, j);
                    }));

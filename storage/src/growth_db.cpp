@@ -385,6 +385,32 @@ std::vector<MushroomRow> GrowthDb::open_mushrooms() const {
     return out;
 }
 
+namespace {
+
+// One mushroom's observations with their scans' times; ORDER BY follows.
+constexpr const char* kObservationColumns =
+    "SELECT s.scan_id, s.started_at, s.started_s, o.x_dmm, o.y_dmm, o.diameter_dmm, o.feret_dmm, "
+    "o.height_dmm, o.area_mm2, o.flatness_milli, o.outline FROM observations o JOIN scans s ON s.seq = o.scan "
+    "WHERE o.mushroom_id = ? ";
+
+ObservationRow observation_of(Statement& s) {
+    ObservationRow r;
+    r.scan_id = s.text(0);
+    r.started_at = s.text(1);
+    r.started_s = s.real(2);
+    r.x_mm = mm_of(s.integer(3));
+    r.y_mm = mm_of(s.integer(4));
+    r.diameter_mm = mm_of(s.integer(5));
+    r.feret_mm = mm_of(s.integer(6));
+    r.height_mm = mm_of(s.integer(7));
+    r.area_mm2 = static_cast<double>(s.integer(8));
+    r.flatness = static_cast<double>(s.integer(9)) / 1000.0;
+    r.outline_radius_mm = decode_outline(s.blob(10));
+    return r;
+}
+
+} // namespace
+
 std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
     {
         Statement exists(m_handle->db, "SELECT 1 FROM mushrooms WHERE id = ?", m_file);
@@ -392,28 +418,25 @@ std::vector<ObservationRow> GrowthDb::history(int mushroom_id) const {
         if (!exists.step())
             throw NotFound("no mushroom " + std::to_string(mushroom_id) + " in " + m_file.string());
     }
-    Statement s(m_handle->db,
-                "SELECT s.scan_id, s.started_at, s.started_s, o.x_dmm, o.y_dmm, o.diameter_dmm, o.feret_dmm, "
-                "o.height_dmm, o.area_mm2, o.flatness_milli, o.outline FROM observations o JOIN scans s ON s.seq = o.scan "
-                "WHERE o.mushroom_id = ? ORDER BY o.scan",
-                m_file);
+    Statement s(m_handle->db, (std::string(kObservationColumns) + "ORDER BY o.scan").c_str(), m_file);
+    s.bind(1, mushroom_id);
+    std::vector<ObservationRow> out;
+    while (s.step())
+        out.push_back(observation_of(s));
+    return out;
+}
+
+std::vector<ObservationRow> GrowthDb::recent_history(int mushroom_id, double window_s) const {
+    Statement s(m_handle->db, (std::string(kObservationColumns) + "ORDER BY o.scan DESC").c_str(), m_file);
     s.bind(1, mushroom_id);
     std::vector<ObservationRow> out;
     while (s.step()) {
-        ObservationRow r;
-        r.scan_id = s.text(0);
-        r.started_at = s.text(1);
-        r.started_s = s.real(2);
-        r.x_mm = mm_of(s.integer(3));
-        r.y_mm = mm_of(s.integer(4));
-        r.diameter_mm = mm_of(s.integer(5));
-        r.feret_mm = mm_of(s.integer(6));
-        r.height_mm = mm_of(s.integer(7));
-        r.area_mm2 = static_cast<double>(s.integer(8));
-        r.flatness = static_cast<double>(s.integer(9)) / 1000.0;
-        r.outline_radius_mm = decode_outline(s.blob(10));
-        out.push_back(r);
+        ObservationRow r = observation_of(s);
+        if (!out.empty() && r.started_s < out.front().started_s - window_s)
+            break;
+        out.push_back(std::move(r));
     }
+    std::reverse(out.begin(), out.end());
     return out;
 }
 

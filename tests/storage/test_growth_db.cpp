@@ -161,6 +161,36 @@ TEST_CASE("growth db: scans, observations and histories round-trip", "[db]") {
     CHECK_THROWS_WITH(db.history(42), Contains("no mushroom 42"));
 }
 
+TEST_CASE("growth db: recent_history is the tail of the history within the window", "[db]") {
+    TempDir dir("db");
+    GrowthDb db = GrowthDb::open(dir / "growth.db");
+    // 40 scans 10 minutes apart; mushroom 2 is missed in scans 35 and 36.
+    for (int k = 1; k <= 40; ++k) {
+        std::vector<ObservationRecord> obs = observations(k, 3);
+        if (k == 35 || k == 36)
+            obs.erase(obs.begin() + 1);
+        db.store_scan(scan_record(k), obs, {}, {});
+    }
+    const auto full = db.history(2);
+    REQUIRE(full.size() == 38);
+    for (const double window_s : {0.0, 599.0, 600.0, 3 * 3600.0, 1e9}) {
+        INFO("window " << window_s);
+        const auto recent = db.recent_history(2, window_s);
+        size_t expected = 0;
+        for (const auto& o : full)
+            expected += o.started_s >= full.back().started_s - window_s;
+        REQUIRE(recent.size() == expected);
+        for (size_t i = 0; i < recent.size(); ++i) {
+            const auto& o = full[full.size() - recent.size() + i];
+            CHECK(recent[i].scan_id == o.scan_id);
+            CHECK(recent[i].diameter_mm == o.diameter_mm);
+            CHECK(recent[i].outline_radius_mm == o.outline_radius_mm);
+        }
+    }
+    CHECK(db.recent_history(2, 3 * 3600.0).size() == 17); // 3 h of 10-minute scans, less the two missed
+    CHECK(db.recent_history(42, 3600.0).empty());
+}
+
 TEST_CASE("growth db: a scan is stored whole or not at all", "[db][bad-input]") {
     TempDir dir("db");
     GrowthDb db = GrowthDb::open(dir / "growth.db");

@@ -25,4 +25,8 @@ struct GrowthFigures {
 
 GrowthFigures growth_of(const std::vector<storage::ObservationRow>& history, const ReadinessRule& rule = {});
 
+// The same from the database, reading only the observations the rule's
+// window needs (lists of every mushroom stay cheap as histories grow).
+GrowthFigures growth_of(const storage::GrowthDb& db, int mushroom_id, const ReadinessRule& rule = {});
+
 } // namespace capwatch::app

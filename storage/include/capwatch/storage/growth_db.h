@@ -147,6 +147,10 @@ public:
     // A page of them: ids above `after_id`, at most `limit` (-1: all), by id.
     std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state, int after_id, int limit) const;
     std::vector<ObservationRow> history(int mushroom_id) const; // throws NotFound
+    // The tail of history(): the observations within `window_s` of the
+    // last one, oldest first (read newest first off the index, so a
+    // year-old mushroom costs what a day-old one does). Empty when none.
+    std::vector<ObservationRow> recent_history(int mushroom_id, double window_s) const;
     std::vector<ScanRow> scans(int last = 0) const;             // all when 0, newest last
     // Up to `limit` scans before `before_scan_id` (all when empty), newest first: pages for the API.
     std::vector<ScanRow> scans_before(const std::string& before_scan_id, int limit) const;

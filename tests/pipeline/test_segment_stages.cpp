@@ -282,6 +282,15 @@ Segmentation segmentation_of(const cv::Mat1i& labels, const cv::Mat1f& height, c
     return s;
 }
 
+// Cap 1 of `truth` as label 1, its pixels inside `part` as label 2: how a
+// previous scan that cut it would have labelled it.
+cv::Mat1i cut_cap(const cv::Mat1i& truth, const cv::Rect& part) {
+    cv::Mat1i cut = cv::Mat1i(truth == 1) / 255;
+    cv::Mat1i inside = cut(part & cv::Rect(0, 0, cut.cols, cut.rows));
+    inside.setTo(2, inside == 1);
+    return cut;
+}
+
 } // namespace
 
 TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where the last scan saw two caps", "[segment][track]") {
@@ -293,7 +302,7 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
     const auto m = render_bed(bed);
     const cv::Mat1i truth = m.truth;
     const cv::Mat1f height = m.height;
-    const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255;
+    const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255, one = cv::Mat1i(truth == 1) / 255;
     const std::vector<char> both = {0, 1, 1}, pin_new = {0, 1, 0};
     SegmentConfig config;
 
@@ -321,12 +330,7 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
     }
     SECTION("a one-scan piece must show a dome of its own: halves of one cap stay one cap") {
         // The previous scan cut the big cap in two through its top.
-        cv::Mat1i halves = cv::Mat1i(truth == 1) / 255;
-        for (int y = 0; y < halves.rows; ++y)
-            for (int x = 50; x < halves.cols; ++x)
-                if (halves(y, x) == 1)
-                    halves(y, x) = 2;
-        const cv::Mat1i one = cv::Mat1i(truth == 1) / 255;
+        const cv::Mat1i halves = cut_cap(truth, cv::Rect(50, 0, truth.cols, truth.rows));
         Segmentation s = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(s, halves, pin_new, m.raster, config) == 0);
         CHECK(s.caps.size() == 1);
@@ -343,12 +347,7 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
     SECTION("a sliver is not a cap: the instance stays whole") {
         // A strip 4 mm wide and 28 mm long across the cap: big enough to
         // count, too long for its width.
-        cv::Mat1i sliver = cv::Mat1i(truth == 1) / 255;
-        for (int y = 36; y < 64; ++y)
-            for (int x = 56; x < 60; ++x)
-                if (sliver(y, x) == 1)
-                    sliver(y, x) = 2;
-        const cv::Mat1i one = cv::Mat1i(truth == 1) / 255;
+        const cv::Mat1i sliver = cut_cap(truth, cv::Rect(56, 36, 4, 28));
         Segmentation s = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(s, sliver, both, m.raster, config) == 0);
         CHECK(s.caps.size() == 1);

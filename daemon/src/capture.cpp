@@ -63,8 +63,8 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
         while (step != CaptureStep::Done) {
             if (hooks.progress)
                 hooks.progress(text());
-            // The last frames are taken: a stop request no longer aborts.
-            if (step < CaptureStep::LightsOff && hooks.abort_reason)
+            // The last frame is taken: a stop request no longer aborts.
+            if (step < CaptureStep::Park && hooks.abort_reason)
                 if (std::string why = hooks.abort_reason(); !why.empty())
                     throw Aborted{why};
             switch (step) {
@@ -89,13 +89,9 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
                 f.frame = camera.grab(r.stop_mm(stop), timeout);
                 f.rail_mm = r.stop_mm(stop);
                 out.frames.push_back(std::move(f));
-                step = ++stop < r.stops ? CaptureStep::Move : CaptureStep::LightsOff;
+                step = ++stop < r.stops ? CaptureStep::Move : CaptureStep::Park;
                 break;
             }
-            case CaptureStep::LightsOff:
-                lights.reset();
-                step = CaptureStep::Park;
-                break;
             case CaptureStep::Park:
                 // A failed park keeps the frames: the scan is partial.
                 try {
@@ -105,6 +101,10 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
                     out.status = "partial";
                     out.reason = text() + ": " + e.what();
                 }
+                step = CaptureStep::LightsOff;
+                break;
+            case CaptureStep::LightsOff:
+                lights.reset();
                 step = CaptureStep::Done;
                 break;
             case CaptureStep::Done:

@@ -74,12 +74,18 @@ struct Rig {
 
 } // namespace
 
-TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then lights off and park", "[capture][pty]") {
+TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then park and lights off", "[capture][pty]") {
     Rig rig;
     std::vector<std::string> steps;
-    const app::CaptureOutcome out = rig.capture({{}, [&](const std::string& s) { steps.push_back(s); }});
+    bool lit_while_parking = false;
+    const app::CaptureOutcome out = rig.capture({{}, [&](const std::string& s) {
+        steps.push_back(s);
+        if (s.rfind("park", 0) == 0)
+            lit_while_parking = rig.light.on;
+    }});
     INFO(out.reason);
     CHECK(out.status == "ok");
+    CHECK(lit_while_parking); // park, then lights off
     REQUIRE(out.frames.size() == 17);
     for (size_t i = 0; i < out.frames.size(); ++i)
         CHECK(out.frames[i].rail_mm == Approx(60.0 * static_cast<double>(i)));
@@ -89,7 +95,7 @@ TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then lig
     CHECK(rig.sim.machine_position_mm() == Approx(-30.0)); // parked
     CHECK(rig.sim.homings() == 2);                         // at init and at the scan's start
     // The state machine's steps, each reported as it is entered.
-    REQUIRE(steps.size() == 1 + 1 + 3 * 17 + 1 + 1); // lights on, home, move/settle/grab per stop, lights off, park
+    REQUIRE(steps.size() == 1 + 1 + 3 * 17 + 1 + 1); // lights on, home, move/settle/grab per stop, park, lights off
     CHECK(steps[0] == "lights on");
     CHECK(steps[1] == "home");
     CHECK(steps[2] == "stop 0 (0.0 mm): move");
@@ -97,8 +103,8 @@ TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then lig
     CHECK(steps[4] == "stop 0 (0.0 mm): grab");
     CHECK(steps[5] == "stop 1 (60.0 mm): move");
     CHECK(steps[52] == "stop 16 (960.0 mm): grab");
-    CHECK(steps[53] == "lights off");
-    CHECK(steps.back() == "park (30.0 mm)");
+    CHECK(steps[53] == "park (30.0 mm)");
+    CHECK(steps.back() == "lights off");
 }
 
 TEST_CASE("capture: one alarm mid-scan is recovered and the scan completes", "[capture][pty][fault]") {

@@ -1,9 +1,9 @@
 #pragma once
 // The capture half of a scan, as a state machine: lights on -> home (when
 // configured) -> for each stop: move (the driver waits for idle), settle,
-// grab -> lights off -> park -> done. The lights go off before parking: the
-// room is kept dark (white button mushrooms grow in it) for every second the
-// camera does not need them. Any step that throws leads to failed: the rail
+// grab -> park -> lights off -> done, the order: the light stays on
+// while the rail moves, so a person at the bed sees it moving. Any step that
+// throws leads to failed: the rail
 // is stopped, the lights are off, and the outcome names the step and what
 // the device said. No exception escapes for a device that fails: that is an
 // expected event, recorded with the scan.
@@ -31,7 +31,7 @@ struct CaptureOutcome {
     double seconds = 0;
 };
 
-enum class CaptureStep { LightsOn, Home, Move, Settle, Grab, LightsOff, Park, Done };
+enum class CaptureStep { LightsOn, Home, Move, Settle, Grab, Park, LightsOff, Done };
 const char* to_string(CaptureStep step);
 
 struct CaptureHooks {

@@ -59,6 +59,7 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
         }
     };
     std::optional<drivers::LightsOn> lights; // off again on every way out of this function
+    bool aborted = false;
     try {
         while (step != CaptureStep::Done) {
             if (hooks.progress)
@@ -112,6 +113,7 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
             }
         }
     } catch (const Aborted& a) {
+        aborted = true;
         out.status = "failed";
         out.reason = text() + ": aborted: " + a.reason;
     } catch (const std::exception& e) {
@@ -119,8 +121,19 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
         out.reason = text() + ": " + e.what();
     }
     if (out.status == "failed") {
+        bool parked = false;
+        if (aborted && hooks.may_park && hooks.may_park()) {
+            try {
+                rail.move_to(r.park_mm);
+                parked = true;
+                out.reason += "; parked";
+            } catch (const std::exception& e) {
+                out.reason += std::string("; not parked: ") + e.what();
+            }
+        }
         lights.reset();
-        rail.stop(); // feed hold and reset: nothing queued runs on
+        if (!parked)
+            rail.stop(); // feed hold and reset: nothing queued runs on
     }
     out.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     return out;

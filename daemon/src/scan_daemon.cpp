@@ -220,6 +220,8 @@ CaptureReport ScanDaemon::scan(double slot_s) {
             return s + " is asserted";
         return {};
     };
+    // SIGTERM parks the rail; a door or an e-stop never moves it.
+    hooks.may_park = [this] { return m_stop && m_hw->asserted_switch().empty(); };
     hooks.progress = [this, id = rep.scan_id](const std::string& step) {
         set_activity(&Activity::capture, "scan " + id + ": " + step);
         watchdog();

@@ -82,7 +82,7 @@ TEST_CASE("capture: 17 stops, each frame at its stop with the light on, then par
         steps.push_back(s);
         if (s.rfind("park", 0) == 0)
             lit_while_parking = rig.light.on;
-    }});
+    }, {}});
     INFO(out.reason);
     CHECK(out.status == "ok");
     CHECK(lit_while_parking); // park, then lights off
@@ -157,11 +157,34 @@ TEST_CASE("capture: an open door aborts the scan before the next step", "[captur
     Rig rig;
     // The door opens once the third frame is in.
     const app::CaptureOutcome out = rig.capture(
-        {[&]() -> std::string { return rig.camera.grabs >= 3 ? "door open (gpiochip0 line 12)" : ""; }, {}});
+        {[&]() -> std::string { return rig.camera.grabs >= 3 ? "door open (gpiochip0 line 12)" : ""; }, {}, {}});
     CHECK(out.status == "failed");
     CHECK_THAT(out.reason, Contains("stop 3 (180.0 mm): move: aborted: door open"));
     CHECK(out.frames.size() == 3);
     CHECK_FALSE(rig.light.on);
+}
+
+TEST_CASE("capture: a stop request parks the rail after the step it interrupts; a door never moves it", "[capture][pty][fault]") {
+    SECTION("the daemon stopping: parked, lights off") {
+        Rig rig;
+        const app::CaptureOutcome out = rig.capture(
+            {[&]() -> std::string { return rig.camera.grabs >= 5 ? "the daemon is stopping" : ""; }, {},
+             [] { return true; }});
+        CHECK(out.status == "failed");
+        CHECK_THAT(out.reason, Contains("stop 5 (300.0 mm): move: aborted: the daemon is stopping; parked"));
+        CHECK(rig.sim.machine_position_mm() == Approx(-30.0)); // at park_mm
+        CHECK_FALSE(rig.light.on);
+    }
+    SECTION("a door open: the rail stays where the last frame was taken") {
+        Rig rig;
+        const app::CaptureOutcome out = rig.capture(
+            {[&]() -> std::string { return rig.camera.grabs >= 5 ? "door open (gpiochip0 line 12)" : ""; }, {},
+             [] { return false; }});
+        CHECK(out.status == "failed");
+        CHECK_THAT(out.reason, !Contains("parked"));
+        CHECK(rig.sim.machine_position_mm() == Approx(-240.0)); // stop 4
+        CHECK_FALSE(rig.light.on);
+    }
 }
 
 TEST_CASE("capture: a failed park keeps the frames as a partial scan", "[capture][pty][fault]") {

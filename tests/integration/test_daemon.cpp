@@ -322,6 +322,44 @@ TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop tim
     CHECK(sock.wait_for("STOPPING=1", std::chrono::seconds(1)));
 }
 
+TEST_CASE("capwatchd: SIGTERM mid-scan ends the step, parks the rail and exits, the scan stored as failed", "[cli][daemon]") {
+    TempDir dir("capwatchd");
+    // 17 stops with 0.25 s settle: a capture of over 4 s to interrupt.
+    std::string rig = kRig;
+    rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
+    REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
+    std::smatch port;
+    const std::string start_log = read_file(dir / "log.txt");
+    REQUIRE(std::regex_search(start_log, port, std::regex("api: http://127.0.0.1:([0-9]+)/")));
+    httplib::Client c("127.0.0.1", std::stoi(port[1]));
+    // Wait until the capture is at a stop past the first few.
+    bool mid_scan = false;
+    for (int i = 0; i < 400 && !mid_scan; ++i) {
+        if (auto r = c.Get("/api/v1/status")) {
+            const auto st = nlohmann::json::parse(r->body, nullptr, false);
+            const std::string capture =
+                st.is_object() && st.contains("activity") ? st["activity"].value("capture", "") : "";
+            mid_scan = capture.find("stop 4 ") != std::string::npos;
+        }
+        if (!mid_scan)
+            std::this_thread::sleep_for(std::chrono::milliseconds(25));
+    }
+    REQUIRE(mid_scan);
+    ::kill(d.pid, SIGTERM);
+    const auto t0 = std::chrono::steady_clock::now();
+    CHECK(d.wait(std::chrono::seconds(20)) == 0);
+    CHECK(std::chrono::steady_clock::now() - t0 < std::chrono::seconds(10));
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    CHECK_THAT(log, Contains("aborted: the daemon is stopping; parked"));
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    REQUIRE(db.scans().size() == 1);
+    CHECK(db.scans()[0].status == "failed");
+}
+
 TEST_CASE("capwatchd: a scan that overruns its slot leaves gaps, not a burst of scans", "[cli][daemon]") {
     TempDir dir("capwatchd");
     // 17 stops with 0.25 s settle take over 4 s; slots are 3 s apart.

@@ -41,6 +41,10 @@ struct CaptureHooks {
     // each call means the step before it completed (the watchdog is fed from
     // here, and the API shows it).
     std::function<void(const std::string& step)> progress;
+    // After an abort: whether the rail may go to its park position (the
+    // daemon stopping: yes; a door open or an e-stop: never move). Aborts
+    // come between steps, with the rail idle, so nothing needs stopping.
+    std::function<bool()> may_park;
 };
 
 CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, drivers::Light& light,

@@ -164,7 +164,7 @@ TEST_CASE("capture: an open door aborts the scan before the next step", "[captur
     CHECK_FALSE(rig.light.on);
 }
 
-TEST_CASE("capture: a stop request parks the rail after the step it interrupts; a door never moves it", "[capture][pty][fault]") {
+TEST_CASE("capture: a stop request parks the rail after the step it interrupts, a door never moves it", "[capture][pty][fault]") {
     SECTION("the daemon stopping: parked, lights off") {
         Rig rig;
         const app::CaptureOutcome out = rig.capture(

@@ -60,6 +60,16 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
     };
     std::optional<drivers::LightsOn> lights; // off again on every way out of this function
     bool aborted = false;
+    // The park move; what went wrong, or empty. On failure the rail is stopped.
+    const auto park = [&]() -> std::string {
+        try {
+            rail.move_to(r.park_mm);
+            return {};
+        } catch (const std::exception& e) {
+            rail.stop();
+            return e.what();
+        }
+    };
     try {
         while (step != CaptureStep::Done) {
             if (hooks.progress)
@@ -95,12 +105,9 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
             }
             case CaptureStep::Park:
                 // A failed park keeps the frames: the scan is partial.
-                try {
-                    rail.move_to(r.park_mm);
-                } catch (const std::exception& e) {
-                    rail.stop();
+                if (const std::string why = park(); !why.empty()) {
                     out.status = "partial";
-                    out.reason = text() + ": " + e.what();
+                    out.reason = text() + ": " + why;
                 }
                 step = CaptureStep::LightsOff;
                 break;
@@ -121,19 +128,13 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
         out.reason = text() + ": " + e.what();
     }
     if (out.status == "failed") {
-        bool parked = false;
         if (aborted && hooks.may_park && hooks.may_park()) {
-            try {
-                rail.move_to(r.park_mm);
-                parked = true;
-                out.reason += "; parked";
-            } catch (const std::exception& e) {
-                out.reason += std::string("; not parked: ") + e.what();
-            }
+            const std::string why = park();
+            out.reason += why.empty() ? "; parked" : "; not parked: " + why;
+        } else {
+            rail.stop(); // feed hold and reset: nothing queued runs on
         }
         lights.reset();
-        if (!parked)
-            rail.stop(); // feed hold and reset: nothing queued runs on
     }
     out.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
     return out;

@@ -176,6 +176,14 @@ fs::path write_config(const fs::path& dir, const std::string& name, const std::s
     return file;
 }
 
+// The API port capwatchd logged when it started (the configs ask for any free one).
+int api_port(const fs::path& log) {
+    std::smatch port;
+    const std::string text = read_file(log);
+    REQUIRE(std::regex_search(text, port, std::regex("api: http://127.0.0.1:([0-9]+)/")));
+    return std::stoi(port[1]);
+}
+
 size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
     return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
                                              [&](const std::string& m) { return m.find(text) != std::string::npos; }));
@@ -331,10 +339,7 @@ TEST_CASE("capwatchd: SIGTERM mid-scan ends the step, parks the rail and exits, 
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
-    std::smatch port;
-    const std::string start_log = read_file(dir / "log.txt");
-    REQUIRE(std::regex_search(start_log, port, std::regex("api: http://127.0.0.1:([0-9]+)/")));
-    httplib::Client c("127.0.0.1", std::stoi(port[1]));
+    httplib::Client c("127.0.0.1", api_port(dir / "log.txt"));
     // Wait until the capture is at a stop past the first few.
     bool mid_scan = false;
     for (int i = 0; i < 400 && !mid_scan; ++i) {
@@ -497,10 +502,7 @@ TEST_CASE("capwatchd serves its API while it waits, and a port in use stops the 
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
-    std::smatch port;
-    const std::string log = read_file(dir / "log.txt");
-    REQUIRE(std::regex_search(log, port, std::regex("api: http://127.0.0.1:([0-9]+)/")));
-    httplib::Client c("127.0.0.1", std::stoi(port[1]));
+    httplib::Client c("127.0.0.1", api_port(dir / "log.txt"));
     auto r = c.Get("/api/v1/status");
     REQUIRE(r);
     CHECK(r->status == 200);

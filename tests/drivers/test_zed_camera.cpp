@@ -3,6 +3,7 @@
 // that OpenCV opens in place of /dev/videoN, through a factory-format
 // calibration file. The depth must match the rendered truth.
 #include "capwatch/drivers/zed_camera.h"
+#include "capwatch/sim/rasterizer.h"
 #include "capwatch/sim/renderer.h"
 
 #include "temp_dir.h"
@@ -36,6 +37,7 @@ void write_calibration(const fs::path& file, const sim::SimCamera& c, bool with_
 struct Pair {
     cv::Mat sbs;
     cv::Mat1f true_z;
+    cv::Mat1i surface;
 };
 
 Pair render_pair(const sim::BedRenderer& r, const sim::SimScene& scene, cv::Point2d left_at) {
@@ -44,12 +46,13 @@ Pair render_pair(const sim::BedRenderer& r, const sim::SimScene& scene, cv::Poin
     Pair p;
     cv::hconcat(left.rgb, right.rgb, p.sbs);
     p.true_z = left.true_z;
+    p.surface = left.surface;
     return p;
 }
 
 } // namespace
 
-TEST_CASE("zed: depth from a rendered side-by-side pair within 3.5 mm of the truth, 95 % covered", "[sim][camera][zed]") {
+TEST_CASE("zed: depth from a rendered side-by-side pair within 2.6 mm of the truth on casing and caps, 95 % covered", "[sim][camera][zed]") {
     sim::BedScenario scenario = sim::scenario_preset("default");
     scenario.seed = 7;
     const sim::BedModel model(scenario);
@@ -87,11 +90,15 @@ TEST_CASE("zed: depth from a rendered side-by-side pair within 3.5 mm of the tru
         std::vector<double> errors;
         long missing = 0, total = 0;
         const cv::Mat1f& truth = pairs[static_cast<size_t>(i)].true_z;
+        const cv::Mat1i& surface = pairs[static_cast<size_t>(i)].surface;
         for (int y = 0; y < truth.rows; ++y)
             for (int x = seen_from; x < truth.cols; ++x) {
                 const float t = truth(y, x);
-                // Casing and caps only: not the floor around the bed (300 mm lower).
-                if (!(t > 0 && t <= cam.height_mm + 10.0))
+                // Casing and caps, as the issue measures it: not the bin's
+                // rim (plain plastic, no texture to match) or the floor.
+                const sim::SurfaceKind kind = sim::surface_kind(surface(y, x));
+                if (kind != sim::SurfaceKind::Casing && kind != sim::SurfaceKind::CapTop &&
+                    kind != sim::SurfaceKind::CapSide)
                     continue;
                 ++total;
                 const uint16_t d = f->depth.at<uint16_t>(y, x);
@@ -101,16 +108,17 @@ TEST_CASE("zed: depth from a rendered side-by-side pair within 3.5 mm of the tru
                 }
                 errors.push_back(std::abs(d * f->depth_unit_mm - t));
             }
-        REQUIRE(total > 300000);
+        REQUIRE(total > 250000);
         std::nth_element(errors.begin(), errors.begin() + static_cast<long>(errors.size() / 2), errors.end());
         const double median = errors[errors.size() / 2];
         const double missing_share = static_cast<double>(missing) / static_cast<double>(total);
         INFO("frame " << i << ": median |error| " << median << " mm, " << 100 * missing_share << " % without depth");
-        // The issue asks 2 mm; SGBM reaches 3.3 mm here. What is left is cap
+        // The issue asks 2 mm; SGBM reaches 2.4 mm here. What is left is cap
         // tops read too deep: the specular highlight of a convex cap is a
-        // virtual image behind its surface, and the caps' weak texture. Kept
-        // at what the code reaches, so a regression shows.
-        CHECK(median <= 3.5);
+        // virtual image behind its surface (about +1 mm of the caps' +2.4 mm
+        // bias), and casing texture bleeding into the weakly textured caps'
+        // rims. Kept at what the code reaches, so a regression shows.
+        CHECK(median <= 2.6);
         CHECK(missing_share <= 0.05);
     }
     // The recorded stream ends: a clear error, no hang.

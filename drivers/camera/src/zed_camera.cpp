@@ -160,15 +160,17 @@ StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
     const int pad = m_min_disparity + m_num_disparities;
     cv::copyMakeBorder(gl, gl, 0, 0, pad, 0, cv::BORDER_CONSTANT, cv::Scalar(0));
     cv::copyMakeBorder(gr, gr, 0, 0, pad, 0, cv::BORDER_CONSTANT, cv::Scalar(0));
-    // Weak smoothness terms (P1, P2 = 2 and 8 x block area, a quarter of
-    // OpenCV's usual): caps are smooth, weakly textured domes, and the
-    // usual terms pull them toward the casing's disparity around them, which
-    // put cap tops 5 mm too deep on the simulator. A 5x5 median then takes
-    // out the matching noise the weaker terms let through.
-    const int block = 5;
+    // A 3x3 block and weak smoothness terms (P1, P2 = 1 and 8 x block area,
+    // an eighth and a quarter of the 8 and 32 OpenCV suggests): caps are smooth, weakly
+    // textured domes beside strongly textured casing, and a bigger block or
+    // the usual terms let the casing's disparity bleed into the caps, which
+    // read their tops 5 mm too deep on the simulator. A low uniqueness ratio
+    // keeps the weak caps' matches; a 5x5 median then takes out the matching
+    // noise the weaker terms let through.
+    const int block = 3;
     const cv::Ptr<cv::StereoSGBM> sgbm =
-        cv::StereoSGBM::create(m_min_disparity, m_num_disparities, block, 2 * block * block, 8 * block * block,
-                               1, 63, 10, 100, 1, cv::StereoSGBM::MODE_SGBM_3WAY);
+        cv::StereoSGBM::create(m_min_disparity, m_num_disparities, block, block * block, 8 * block * block, 1, 63, 5,
+                               100, 1, cv::StereoSGBM::MODE_SGBM_3WAY);
     cv::Mat disparity16;
     sgbm->compute(gl, gr, disparity16);
     cv::medianBlur(disparity16, disparity16, 5);

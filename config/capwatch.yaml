@@ -20,6 +20,7 @@ camera:
   gain: 40
   min_depth_mm: 450.0          # the stereo search covers this range (caps to the casing)
   max_depth_mm: 1100.0
+  specular_fill_radius_mm: 15.0  # a cap's highlight reads as a pit; pits up to twice this wide are refilled (0: off)
   grab_timeout_s: 2.0
   max_failures: 3              # failed grabs (USB reset and reopen between) before "camera lost"
 

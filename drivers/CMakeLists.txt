@@ -16,6 +16,7 @@ add_library(capwatch_drivers STATIC
   usb/src/usb.cpp
   camera/src/camera.cpp
   camera/src/zed_camera.cpp
+  camera/src/disparity_repair.cpp
 )
 target_include_directories(capwatch_drivers PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/common/include

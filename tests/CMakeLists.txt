@@ -48,7 +48,7 @@ capwatch_add_test(test_pipeline
 capwatch_add_test(test_drivers
   SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp drivers/test_grbl_protocol.cpp
           drivers/test_serial_port.cpp drivers/test_grbl_rail.cpp drivers/test_gpio.cpp drivers/test_usb.cpp
-          drivers/test_zed_camera.cpp
+          drivers/test_zed_camera.cpp drivers/test_disparity_repair.cpp
   LIBS capwatch::drivers)
 capwatch_add_test(test_daemon
   SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp daemon/test_growth.cpp

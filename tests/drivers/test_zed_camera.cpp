@@ -52,7 +52,7 @@ Pair render_pair(const sim::BedRenderer& r, const sim::SimScene& scene, cv::Poin
 
 } // namespace
 
-TEST_CASE("zed: depth from a rendered side-by-side pair within 2.6 mm of the truth on casing and caps, 95 % covered", "[sim][camera][zed]") {
+TEST_CASE("zed: depth from a rendered side-by-side pair within 2 mm of the truth on casing and caps, 95 % covered", "[sim][camera][zed]") {
     sim::BedScenario scenario = sim::scenario_preset("default");
     scenario.seed = 7;
     const sim::BedModel model(scenario);
@@ -113,16 +113,35 @@ TEST_CASE("zed: depth from a rendered side-by-side pair within 2.6 mm of the tru
         const double median = errors[errors.size() / 2];
         const double missing_share = static_cast<double>(missing) / static_cast<double>(total);
         INFO("frame " << i << ": median |error| " << median << " mm, " << 100 * missing_share << " % without depth");
-        // The issue asks 2 mm; SGBM reaches 2.4 mm here. What is left is cap
-        // tops read too deep: the specular highlight of a convex cap is a
-        // virtual image behind its surface (about +1 mm of the caps' +2.4 mm
-        // bias), and casing texture bleeding into the weakly textured caps'
-        // rims. Kept at what the code reaches, so a regression shows.
-        CHECK(median <= 2.6);
+        // The issue's figures. Without the highlight repair the caps read
+        // 2.6 mm deep and this frame 2.1 mm (see disparity_repair.h).
+        CHECK(median <= 2.0);
         CHECK(missing_share <= 0.05);
     }
     // The recorded stream ends: a clear error, no hang.
     CHECK_THROWS_WITH(camera->grab(120.0, std::chrono::milliseconds(200)), Contains("end of the recorded stream"));
+
+    // What the highlight repair buys: cap tops read several mm deep at their
+    // highlights without it.
+    const auto cap_top_bias_mm = [&](double fill_radius_mm) {
+        StereoOptions so;
+        so.specular_fill_radius_mm = fill_radius_mm;
+        const StereoDepth stereo(load_zed_calibration(calib), cv::Size(1280, 720), so);
+        const cv::Mat1f z = stereo.compute(pairs[0].sbs).depth_mm;
+        std::vector<double> signed_errors;
+        for (int y = 0; y < z.rows; ++y)
+            for (int x = 0; x < z.cols; ++x)
+                if (sim::surface_kind(pairs[0].surface(y, x)) == sim::SurfaceKind::CapTop && std::isfinite(z(y, x)))
+                    signed_errors.push_back(z(y, x) - pairs[0].true_z(y, x));
+        REQUIRE(signed_errors.size() > 100000);
+        std::nth_element(signed_errors.begin(), signed_errors.begin() + static_cast<long>(signed_errors.size() / 2),
+                         signed_errors.end());
+        return signed_errors[signed_errors.size() / 2];
+    };
+    const double with_repair = cap_top_bias_mm(15.0), without = cap_top_bias_mm(0.0);
+    INFO("cap tops read " << with_repair << " mm deep with the repair, " << without << " mm without");
+    CHECK(without > with_repair + 0.5);
+    CHECK(std::abs(with_repair) < 2.0);
 }
 
 TEST_CASE("zed: wrong frame sizes, black frames and broken calibration files are refused", "[camera][zed][bad-input]") {

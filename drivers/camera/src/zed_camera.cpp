@@ -1,5 +1,6 @@
 #include "capwatch/drivers/zed_camera.h"
 
+#include "capwatch/drivers/disparity_repair.h"
 #include "capwatch/drivers/usb.h"
 
 #include <opencv2/imgproc.hpp>
@@ -121,8 +122,9 @@ ZedCalibration load_zed_calibration(const fs::path& file, const std::string& res
     return c;
 }
 
-StereoDepth::StereoDepth(const ZedCalibration& c, cv::Size eye, double min_depth_mm, double max_depth_mm)
+StereoDepth::StereoDepth(const ZedCalibration& c, cv::Size eye, const StereoOptions& options)
     : m_eye(eye) {
+    const double min_depth_mm = options.min_depth_mm, max_depth_mm = options.max_depth_mm;
     const cv::Mat kl = camera_matrix(c.left), kr = camera_matrix(c.right);
     cv::Mat rotation;
     cv::Rodrigues(cv::Vec3d(c.rx, c.cv, c.rz), rotation);
@@ -142,6 +144,7 @@ StereoDepth::StereoDepth(const ZedCalibration& c, cv::Size eye, double min_depth
     m_min_disparity = std::max(0, static_cast<int>(std::floor(fb / max_depth_mm)));
     const int max_disparity = static_cast<int>(std::ceil(fb / min_depth_mm));
     m_num_disparities = std::max(16, (max_disparity - m_min_disparity + 15) / 16 * 16);
+    m_specular_fill_px = static_cast<int>(std::lround(options.specular_fill_radius_mm * m_fx / options.casing_distance_mm));
 }
 
 StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
@@ -161,12 +164,11 @@ StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
     cv::copyMakeBorder(gl, gl, 0, 0, pad, 0, cv::BORDER_CONSTANT, cv::Scalar(0));
     cv::copyMakeBorder(gr, gr, 0, 0, pad, 0, cv::BORDER_CONSTANT, cv::Scalar(0));
     // A 3x3 block and weak smoothness terms (P1, P2 = 1 and 8 x block area,
-    // an eighth and a quarter of the 8 and 32 OpenCV suggests): caps are smooth, weakly
-    // textured domes beside strongly textured casing, and a bigger block or
-    // the usual terms let the casing's disparity bleed into the caps, which
-    // read their tops 5 mm too deep on the simulator. A low uniqueness ratio
-    // keeps the weak caps' matches; a 5x5 median then takes out the matching
-    // noise the weaker terms let through.
+    // an eighth and a quarter of the 8 and 32 OpenCV suggests): caps are
+    // smooth, weakly textured domes beside strongly textured casing, and a
+    // bigger block or the usual terms let the casing's disparity bleed into
+    // the caps. A low uniqueness ratio keeps the weak caps' matches; a 5x5
+    // median takes out the speckle the weak terms let through.
     const int block = 3;
     const cv::Ptr<cv::StereoSGBM> sgbm =
         cv::StereoSGBM::create(m_min_disparity, m_num_disparities, block, block * block, 8 * block * block, 1, 63, 5,
@@ -175,17 +177,36 @@ StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
     sgbm->compute(gl, gr, disparity16);
     cv::medianBlur(disparity16, disparity16, 5);
     const cv::Mat d16 = disparity16(cv::Rect(pad, 0, m_eye.width, m_eye.height));
-    out.depth_mm = cv::Mat1f(m_eye, std::numeric_limits<float>::quiet_NaN());
-    const double fb = m_fx * m_baseline_mm;
+    cv::Mat1f disparity(m_eye, std::numeric_limits<float>::quiet_NaN());
     for (int y = 0; y < m_eye.height; ++y) {
         const int16_t* d = d16.ptr<int16_t>(y);
-        float* z = out.depth_mm.ptr<float>(y);
+        float* out_row = disparity.ptr<float>(y);
         for (int x = 0; x < m_eye.width; ++x) {
             const double disp = d[x] / 16.0;
             if (d[x] <= m_min_disparity * 16 || x - disp < 0) // no match, or one in the padding
                 continue;
-            z[x] = static_cast<float>(fb / disp);
+            out_row[x] = static_cast<float>(disp);
         }
+    }
+    const cv::Mat1b guide = gl(cv::Rect(pad, 0, m_eye.width, m_eye.height));
+    if (m_specular_fill_px > 0) {
+        SpecularPitOptions pits;
+        pits.radius_px = m_specular_fill_px;
+        fill_specular_pits(disparity, guide, pits);
+    }
+    // Then the matching noise, without mixing cap and casing across a rim:
+    // likeness-weighted neighbours every 2 px within 6 px (6 mm), the
+    // casing's dark soil and a cap's white being far apart next to 5 grey
+    // levels.
+    disparity = guided_weighted_median(disparity, guide, 6, 2, 5.0);
+    out.depth_mm = cv::Mat1f(m_eye, std::numeric_limits<float>::quiet_NaN());
+    const double fb = m_fx * m_baseline_mm;
+    for (int y = 0; y < m_eye.height; ++y) {
+        const float* d = disparity.ptr<float>(y);
+        float* z = out.depth_mm.ptr<float>(y);
+        for (int x = 0; x < m_eye.width; ++x)
+            if (d[x] > 0)
+                z[x] = static_cast<float>(fb / d[x]);
     }
     return out;
 }
@@ -218,8 +239,12 @@ void ZedCamera::open() {
                    (m_serial.empty() ? std::string("<serial>") : m_serial) + ".conf)");
     const ZedCalibration calibration =
         load_zed_calibration(m_opt.calibration_file, zed_resolution_name(m_opt.width, m_opt.height));
-    m_stereo = std::make_unique<StereoDepth>(calibration, cv::Size(m_opt.width, m_opt.height), m_opt.min_depth_mm,
-                                             m_opt.max_depth_mm);
+    StereoOptions stereo;
+    stereo.min_depth_mm = m_opt.min_depth_mm;
+    stereo.max_depth_mm = m_opt.max_depth_mm;
+    stereo.casing_distance_mm = m_opt.casing_distance_mm;
+    stereo.specular_fill_radius_mm = m_opt.specular_fill_radius_mm;
+    m_stereo = std::make_unique<StereoDepth>(calibration, cv::Size(m_opt.width, m_opt.height), stereo);
     m_live = m_device.rfind("/dev/video", 0) == 0;
     if (m_live) {
         if (!m_cap.open(m_device, cv::CAP_V4L2))

@@ -44,10 +44,16 @@ ZedCalibration load_zed_calibration(const std::filesystem::path& file, const std
 // The factory's resolution name of an eye's width and height.
 std::string zed_resolution_name(int width, int height);
 
+struct StereoOptions {
+    double min_depth_mm = 450, max_depth_mm = 1100; // the disparity search covers this
+    double casing_distance_mm = 749;                // converts the size below to pixels
+    double specular_fill_radius_mm = 15;            // highlight pits up to twice this wide are refilled; 0: off
+};
+
 // Rectification and depth of one side-by-side image. Pure: no device.
 class StereoDepth {
 public:
-    StereoDepth(const ZedCalibration& calibration, cv::Size eye_size, double min_depth_mm, double max_depth_mm);
+    StereoDepth(const ZedCalibration& calibration, cv::Size eye_size, const StereoOptions& options);
     struct Result {
         cv::Mat left_bgr;   // rectified
         cv::Mat1f depth_mm; // NaN where there is no depth
@@ -65,6 +71,7 @@ private:
     cv::Mat m_map_l1, m_map_l2, m_map_r1, m_map_r2;
     double m_fx = 0, m_fy = 0, m_cx = 0, m_cy = 0, m_baseline_mm = 0;
     int m_min_disparity = 0, m_num_disparities = 16;
+    int m_specular_fill_px = 0;
 };
 
 class ZedCamera final : public Camera {

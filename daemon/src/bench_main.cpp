@@ -14,6 +14,9 @@
 #include "capwatch/daemon/time_text.h"
 #include "capwatch/daemon/sim_scan.h"
 #include "capwatch/daemon/stitch_check.h"
+#include "capwatch/drivers/zed_camera.h"
+#include "capwatch/sim/rasterizer.h"
+#include "capwatch/sim/renderer.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -379,6 +382,60 @@ void bench_daemon(int cycles) {
 
 } // namespace
 
+// The zed backend's stereo on a rendered pair (the same setting as its
+// test): time per 1280x720 pair, on one core and on all, and the depth's
+// median error on casing and caps.
+void bench_stereo(int runs) {
+    const sim::SimCamera cam;
+    sim::BedScenario scenario = sim::scenario_preset("default");
+    scenario.seed = 7;
+    const sim::BedModel model(scenario);
+    const sim::BedRenderer renderer(model, cam);
+    const sim::SimScene scene = renderer.prepare(model.state_at(40.0), 1);
+    const sim::RenderedFrame left = renderer.render(scene, {0.0, 300.0}, 11);
+    const sim::RenderedFrame right = renderer.render(scene, {cam.baseline_mm, 300.0}, 12);
+    cv::Mat sbs;
+    cv::hconcat(left.rgb, right.rgb, sbs);
+    drivers::ZedCalibration calibration;
+    for (drivers::ZedEye* eye : {&calibration.left, &calibration.right}) {
+        eye->fx = cam.fx;
+        eye->fy = cam.fy;
+        eye->cx = cam.cx;
+        eye->cy = cam.cy;
+    }
+    calibration.baseline_mm = cam.baseline_mm;
+    std::printf("zed stereo depth of one 1280x720 side-by-side pair (SGBM, highlight repair, guided median):\n");
+    for (const double fill_mm : {15.0, 0.0}) {
+        drivers::StereoOptions options;
+        options.specular_fill_radius_mm = fill_mm;
+        const drivers::StereoDepth stereo(calibration, cv::Size(cam.width, cam.height), options);
+        drivers::StereoDepth::Result result = stereo.compute(sbs); // warm-up
+        std::vector<double> one_core, all_cores;
+        for (int r = 0; r < runs; ++r) {
+            cv::setNumThreads(1);
+            one_core.push_back(time_ms([&] { result = stereo.compute(sbs); }));
+            cv::setNumThreads(-1); // OpenCV's default: every core
+            all_cores.push_back(time_ms([&] { result = stereo.compute(sbs); }));
+        }
+        std::vector<double> errors;
+        for (int y = 0; y < cam.height; ++y)
+            for (int x = 0; x < cam.width; ++x) {
+                const sim::SurfaceKind kind = sim::surface_kind(left.surface(y, x));
+                const float z = result.depth_mm(y, x);
+                if ((kind == sim::SurfaceKind::Casing || kind == sim::SurfaceKind::CapTop ||
+                     kind == sim::SurfaceKind::CapSide) &&
+                    std::isfinite(z))
+                    errors.push_back(std::abs(z - left.true_z(y, x)));
+            }
+        std::printf("  highlight repair %s: median %.0f ms on one core, %.0f ms on %u; |error| on casing and caps "
+                    "median %.2f mm (target <= 2 mm)\n",
+                    fill_mm > 0 ? "on " : "off", median(one_core), median(all_cores),
+                    std::max(1u, std::thread::hardware_concurrency()), median(errors));
+    }
+    cv::setNumThreads(1);
+    std::printf("\n");
+}
+
 int main(int argc, char** argv) {
     CLI::App cli{"capwatch benchmarks"};
     int runs = 9;
@@ -503,6 +560,8 @@ int main(int argc, char** argv) {
         std::printf("\n");
     }
 
+    if (!only_daemon)
+        bench_stereo(runs);
     if (db_scans > 0)
         bench_database(db_scans);
     if (daemon_cycles > 0)

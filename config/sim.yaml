@@ -54,7 +54,7 @@ segment:
   min_cap_area_mm2: 40.0   # smaller instances are specks
   min_cap_edge_mm: 3.0     # a cap's rim stands at least this above the casing
   cap_colour_share: 0.22   # cap pixels are this share of the casing-to-cap contrast brighter
-  min_dynamic_mm: 1.5      # a height peak this far above its saddle is a cap of its own
+  min_dynamic_mm: 2.2      # a height peak this far above its saddle is a cap of its own
   split_min_dynamic_mm: 0.5  # ... or this far, where the previous scan saw two caps (tracking)
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls

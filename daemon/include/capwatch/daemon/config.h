@@ -96,7 +96,7 @@ struct SegmentSettings {
     double min_cap_area_mm2 = 40.0;
     double min_cap_edge_mm = 3.0;
     double cap_colour_share = 0.22;
-    double min_dynamic_mm = 1.5;
+    double min_dynamic_mm = 2.2;
     double split_min_dynamic_mm = 0.5;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;

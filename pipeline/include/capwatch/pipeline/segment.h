@@ -68,7 +68,7 @@ struct SegmentConfig {
                                          //   the casing-to-cap contrast (measured: 0.22 balances the
                                          //   outline's missed and extra pixels; Otsu cuts into the
                                          //   shaded sides and misses 16 % of cap pixels)
-    double min_dynamic_mm = 1.5;         // a peak less than this above its saddle is not a cap
+    double min_dynamic_mm = 2.2;         // a peak less than this above its saddle is not a cap
     double edge_distance_weight = 1.0;   // mm of flood surface per mm from the foreground's edge ...
     double edge_distance_cap_mm = 20.0;  //   ... counted up to this distance (15 left the flat tops of
                                          //   open caps to noise: split in up to four; 20 on seed 12: 4 -> 1 FP)

@@ -420,11 +420,8 @@ void bench_stereo(int runs) {
         std::vector<double> errors;
         for (int y = 0; y < cam.height; ++y)
             for (int x = 0; x < cam.width; ++x) {
-                const sim::SurfaceKind kind = sim::surface_kind(left.surface(y, x));
                 const float z = result.depth_mm(y, x);
-                if ((kind == sim::SurfaceKind::Casing || kind == sim::SurfaceKind::CapTop ||
-                     kind == sim::SurfaceKind::CapSide) &&
-                    std::isfinite(z))
+                if (sim::is_casing_or_cap(sim::surface_kind(left.surface(y, x))) && std::isfinite(z))
                     errors.push_back(std::abs(z - left.true_z(y, x)));
             }
         std::printf("  highlight repair %s: median %.0f ms on one core, %.0f ms on %u; |error| on casing and caps "

@@ -133,10 +133,10 @@ drivers::CameraOptions to_drivers(const CameraConfig& c) {
     o.fps = c.fps;
     o.exposure = c.exposure;
     o.gain = c.gain;
-    o.min_depth_mm = c.min_depth_mm;
-    o.max_depth_mm = c.max_depth_mm;
-    o.casing_distance_mm = c.height_mm;
-    o.specular_fill_radius_mm = c.specular_fill_radius_mm;
+    o.stereo.min_depth_mm = c.min_depth_mm;
+    o.stereo.max_depth_mm = c.max_depth_mm;
+    o.stereo.casing_distance_mm = c.height_mm;
+    o.stereo.specular_fill_radius_mm = c.specular_fill_radius_mm;
     o.max_failures = c.max_failures;
     o.depth_unit_mm = c.depth_unit_mm;
     return o;

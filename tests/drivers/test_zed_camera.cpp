@@ -96,9 +96,7 @@ TEST_CASE("zed: depth from a rendered side-by-side pair within 2 mm of the truth
                 const float t = truth(y, x);
                 // Casing and caps, as the issue measures it: not the bin's
                 // rim (plain plastic, no texture to match) or the floor.
-                const sim::SurfaceKind kind = sim::surface_kind(surface(y, x));
-                if (kind != sim::SurfaceKind::Casing && kind != sim::SurfaceKind::CapTop &&
-                    kind != sim::SurfaceKind::CapSide)
+                if (!sim::is_casing_or_cap(sim::surface_kind(surface(y, x))))
                     continue;
                 ++total;
                 const uint16_t d = f->depth.at<uint16_t>(y, x);

@@ -184,6 +184,14 @@ int api_port(const fs::path& log) {
     return std::stoi(port[1]);
 }
 
+// The rig with 17 stops of 0.25 s settle, a capture of over 4 s, scanning
+// in 3 s slots.
+fs::path write_slow_capture_config(const fs::path& dir) {
+    std::string rig = kRig;
+    rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
+    return write_config(dir, "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
+}
+
 size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
     return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
                                              [&](const std::string& m) { return m.find(text) != std::string::npos; }));
@@ -332,10 +340,7 @@ TEST_CASE("capwatchd: SIGTERM while waiting stops it cleanly within the stop tim
 
 TEST_CASE("capwatchd: SIGTERM mid-scan ends the step, parks the rail and exits, the scan stored as failed", "[cli][daemon]") {
     TempDir dir("capwatchd");
-    // 17 stops with 0.25 s settle: a capture of over 4 s to interrupt.
-    std::string rig = kRig;
-    rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
-    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
+    const fs::path cfg = write_slow_capture_config(dir.path()); // a capture of over 4 s to interrupt
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("READY=1", std::chrono::seconds(30)));
@@ -367,10 +372,7 @@ TEST_CASE("capwatchd: SIGTERM mid-scan ends the step, parks the rail and exits, 
 
 TEST_CASE("capwatchd: a scan that overruns its slot leaves gaps, not a burst of scans", "[cli][daemon]") {
     TempDir dir("capwatchd");
-    // 17 stops with 0.25 s settle take over 4 s; slots are 3 s apart.
-    std::string rig = kRig;
-    rig.replace(rig.find("settle_s: 0.0"), 13, "settle_s: 0.25");
-    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
+    const fs::path cfg = write_slow_capture_config(dir.path()); // over 4 s a capture, slots 3 s apart
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", false);
     const int rc = d.wait(std::chrono::seconds(60));

@@ -239,12 +239,7 @@ void ZedCamera::open() {
                    (m_serial.empty() ? std::string("<serial>") : m_serial) + ".conf)");
     const ZedCalibration calibration =
         load_zed_calibration(m_opt.calibration_file, zed_resolution_name(m_opt.width, m_opt.height));
-    StereoOptions stereo;
-    stereo.min_depth_mm = m_opt.min_depth_mm;
-    stereo.max_depth_mm = m_opt.max_depth_mm;
-    stereo.casing_distance_mm = m_opt.casing_distance_mm;
-    stereo.specular_fill_radius_mm = m_opt.specular_fill_radius_mm;
-    m_stereo = std::make_unique<StereoDepth>(calibration, cv::Size(m_opt.width, m_opt.height), stereo);
+    m_stereo = std::make_unique<StereoDepth>(calibration, cv::Size(m_opt.width, m_opt.height), m_opt.stereo);
     m_live = m_device.rfind("/dev/video", 0) == 0;
     if (m_live) {
         if (!m_cap.open(m_device, cv::CAP_V4L2))

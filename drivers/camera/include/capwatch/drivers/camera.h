@@ -66,6 +66,13 @@ struct RecordedFrame {
     double depth_unit_mm = 0.1;
 };
 
+// The zed backend's stereo (StereoDepth in zed_camera.h).
+struct StereoOptions {
+    double min_depth_mm = 450, max_depth_mm = 1100; // the disparity search covers this
+    double casing_distance_mm = 749;                // camera.height_mm: converts the size below to pixels
+    double specular_fill_radius_mm = 15;            // highlight pits up to twice this wide are refilled; 0: off
+};
+
 struct CameraOptions {
     // zed
     std::string device;           // /dev/videoN, "auto" (by USB id), or a video / image sequence
@@ -74,9 +81,7 @@ struct CameraOptions {
     int width = 1280, height = 720; // per eye
     double fps = 15;
     int exposure = -1, gain = -1; // fixed V4L2 values when >= 0 (the panel is the only light)
-    double min_depth_mm = 450, max_depth_mm = 1100; // the disparity search covers this
-    double casing_distance_mm = 749;                // camera.height_mm
-    double specular_fill_radius_mm = 15;            // see StereoOptions; 0 turns the highlight repair off
+    StereoOptions stereo;
     int stale_frames = 2;         // frames dropped after a grab request (exposed before it)
     int max_failures = 3;         // failed grabs, recovery included, before "camera lost"
     double depth_unit_mm = 0.1;

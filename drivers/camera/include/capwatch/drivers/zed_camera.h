@@ -44,12 +44,6 @@ ZedCalibration load_zed_calibration(const std::filesystem::path& file, const std
 // The factory's resolution name of an eye's width and height.
 std::string zed_resolution_name(int width, int height);
 
-struct StereoOptions {
-    double min_depth_mm = 450, max_depth_mm = 1100; // the disparity search covers this
-    double casing_distance_mm = 749;                // converts the size below to pixels
-    double specular_fill_radius_mm = 15;            // highlight pits up to twice this wide are refilled; 0: off
-};
-
 // Rectification and depth of one side-by-side image. Pure: no device.
 class StereoDepth {
 public:

@@ -18,6 +18,10 @@ enum class SurfaceKind : uint8_t { None = 0, Casing = 1, Rim = 2, Floor = 3, Cap
 constexpr int32_t surface_code(SurfaceKind kind, int id = 0) { return (int32_t(kind) << 24) | (id & 0xFFFFFF); }
 constexpr SurfaceKind surface_kind(int32_t code) { return SurfaceKind(uint32_t(code) >> 24); }
 constexpr int surface_id(int32_t code) { return code & 0xFFFFFF; }
+// What the bed's depth is judged on: casing and caps, not rims or floor.
+constexpr bool is_casing_or_cap(SurfaceKind kind) {
+    return kind == SurfaceKind::Casing || kind == SurfaceKind::CapTop || kind == SurfaceKind::CapSide;
+}
 
 struct MeshVertex {
     float x, y, h;     // bed mm; h above the casing

@@ -85,14 +85,19 @@ HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const Pinhole
     const double unit = cam.depth_unit_mm;
     const auto d_min = static_cast<uint16_t>(std::clamp(std::ceil((cam.height_mm - cfg.max_height_mm) / unit), 1.0, 65535.0));
     const auto d_max = static_cast<uint16_t>(std::clamp(std::floor((cam.height_mm - cfg.min_height_mm) / unit), 1.0, 65535.0));
-    uint16_t nearest = 65535, farthest = 0;
+    // In int lanes, with selects rather than branches: GCC vectorises this
+    // form for x86-64's baseline SSE2 (which has no unsigned 16-bit min or
+    // compare) as well as for NEON; the uint16_t form stayed scalar (10 ms a scan).
+    const int lo = d_min, hi = d_max;
+    int nearest = 65535, farthest = 0;
     for (int v = band.y; v < band.y + band.height; ++v) {
         const uint16_t* row = frame.depth.ptr<uint16_t>(v);
         for (int u = band.x; u < band.x + band.width; ++u) {
-            const uint16_t d = row[u];
-            const bool ok = d >= d_min && d <= d_max; // branch-free: vectorised
-            nearest = std::min(nearest, ok ? d : uint16_t{65535});
-            farthest = std::max(farthest, ok ? d : uint16_t{0});
+            const int d = row[u];
+            const int ok = (d >= lo) & (d <= hi);
+            const int as_near = ok ? d : 65535, as_far = ok ? d : 0;
+            nearest = as_near < nearest ? as_near : nearest;
+            farthest = as_far > farthest ? as_far : farthest;
         }
     }
     if (farthest == 0)
@@ -153,6 +158,12 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
     // never inside the bed's view anyway (no stereo match at the border).
     const int u0 = std::max(window.x, 1), u1 = std::min(window.x + window.width, cam.width - 1);
     const int v0 = std::max(window.y, 1), v1 = std::min(window.y + window.height, cam.height - 1);
+    // Two passes a row: the depth-range and wall tests, branch-free so they
+    // vectorise, into `keep`; then the few edge-guard tests and the visits.
+    thread_local std::vector<uint8_t> keep;
+    keep.resize(static_cast<size_t>(cam.width));
+    const float* ck = col_k.data();
+    uint8_t* kp = keep.data();
     for (int v = v0; v < v1; ++v) {
         const uint16_t* drow = frame.depth.ptr<uint16_t>(v);
         const uint16_t* frow = far_max.empty() ? nullptr : far_max.ptr<uint16_t>(v - far_rect.y) - far_rect.x;
@@ -164,8 +175,22 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
         const float row_k_dn = static_cast<float>((v + 1 - cam.cy) * inv_fy * unit);
         for (int u = u0; u < u1; ++u) {
             const uint16_t d = drow[u];
-            if (d < d_min || d > d_max)
-                continue; // no depth (0), or a depth error
+            const float df = static_cast<float>(d);
+            // No depth (0), or a depth error.
+            const bool in_range = (d >= d_min) & (d <= d_max);
+            // A wall (a cap's side seen obliquely) back-projects many pixels
+            // onto a thin line: its bed footprint along the ray's tilt
+            // collapses. Such samples are not the top surface; drop them.
+            const uint16_t left = drow[u - 1], right = drow[u + 1], up = dup[u], down = ddn[u];
+            const bool wall_x_side = (left != 0) & (right != 0) &
+                                     ((ck[u + 1] * right - ck[u - 1] * left) * 0.5f < wall_x * df);
+            const bool wall_y_side = (up != 0) & (down != 0) & ((row_k_dn * down - row_k_up * up) * 0.5f < wall_y * df);
+            kp[u] = static_cast<uint8_t>(in_range & !wall_x_side & !wall_y_side);
+        }
+        for (int u = u0; u < u1; ++u) {
+            if (!kp[u])
+                continue;
+            const uint16_t d = drow[u];
             // Foreground fattening: block matching carries a nearer
             // surface's depth a few pixels onto the farther one beside it.
             // A pixel on the near side of a depth step that looks like the
@@ -173,19 +198,8 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
             // is such a pixel; its depth is not its own.
             if (frow && frow[u] > d + step && is_fattened_depth(frame.depth, *gray, u, v, guard, step))
                 continue;
-            // A wall (a cap's side seen obliquely) back-projects many pixels
-            // onto a thin line: its bed footprint along the ray's tilt
-            // collapses. Such samples are not the top surface; drop them.
             const float df = static_cast<float>(d);
-            if (drow[u - 1] && drow[u + 1] &&
-                (col_k[static_cast<size_t>(u + 1)] * drow[u + 1] - col_k[static_cast<size_t>(u - 1)] * drow[u - 1]) *
-                        0.5f <
-                    wall_x * df)
-                continue;
-            if (dup[u] && ddn[u] && (row_k_dn * ddn[u] - row_k_up * dup[u]) * 0.5f < wall_y * df)
-                continue;
-            visit(col_k[static_cast<size_t>(u)] * df, row_k * df, height_mm - df * unit_f,
-                  grow ? grow[u] : uint8_t{0});
+            visit(ck[u] * df, row_k * df, height_mm - df * unit_f, grow ? grow[u] : uint8_t{0});
         }
     }
 }
@@ -202,6 +216,13 @@ void splat(const Frame& frame, const cv::Rect& window, const SplatParams& p, Ort
     const float gy0 = static_cast<float>(grid.raster.y0_mm - p.cam_pos.y);
     const float isx = static_cast<float>(1.0 / grid.raster.mm_per_px_x);
     const float isy = static_cast<float>(1.0 / grid.raster.mm_per_px_y);
+    // The grid's planes are whole (never views): one index serves all four.
+    CV_Assert(grid.height.isContinuous() && grid.value_sum.isContinuous() && grid.count.isContinuous() &&
+              grid.owner.isContinuous());
+    float* heights = grid.height.ptr<float>();
+    float* value_sums = grid.value_sum.ptr<float>();
+    float* counts = grid.count.ptr<float>();
+    uint8_t* owners = grid.owner.ptr<uint8_t>();
     for_each_trusted_sample(frame, p.gray, p.edge_guard, window, cam, *p.cfg,
                             [&](float dx, float dy, float sample_h, uint8_t gray_value) {
             const float gcf = (dx - gx0) * isx;
@@ -209,30 +230,31 @@ void splat(const Frame& frame, const cv::Rect& window, const SplatParams& p, Ort
             if (!(gcf >= 0.0f && grf >= 0.0f && gcf < static_cast<float>(w) && grf < static_cast<float>(h)))
                 return;
             const int gc = static_cast<int>(gcf), gr = static_cast<int>(grf);
+            const size_t at = static_cast<size_t>(gr) * static_cast<size_t>(w) + static_cast<size_t>(gc);
 
-            float& cell_h = grid.height(gr, gc);
-            uint8_t& owner = grid.owner(gr, gc);
+            float& cell_h = heights[at];
+            uint8_t& owner = owners[at];
             const float value = gray_value;
             // Every sample is a real surface point, so the samples of one
             // surface from all frames average (their depth noise is
             // independent); a higher surface occludes a lower one. The owner
             // is the nadir-nearest frame that saw the surface: colour comes
             // from it.
-            bool nearer = owner == 255;
-            if (p.all_cams && !nearer && owner != p.frame_index) {
-                const float row = row_y[static_cast<size_t>(gr)];
-                nearer = std::abs(row - p.cam_pos.y) < std::abs(row - (*p.all_cams)[owner].y);
-            }
             if (std::isnan(cell_h) || sample_h > cell_h + kSameSurfaceMm) {
                 cell_h = sample_h;
-                grid.value_sum(gr, gc) = value;
-                grid.count(gr, gc) = 1.0f;
+                value_sums[at] = value;
+                counts[at] = 1.0f;
                 owner = p.frame_index;
             } else if (sample_h > cell_h - kSameSurfaceMm) {
-                float& n = grid.count(gr, gc);
+                float& n = counts[at];
                 cell_h = (cell_h * n + sample_h) / (n + 1.0f);
-                grid.value_sum(gr, gc) += value;
+                value_sums[at] += value;
                 n += 1.0f;
+                bool nearer = owner == 255;
+                if (p.all_cams && !nearer && owner != p.frame_index) {
+                    const float row = row_y[static_cast<size_t>(gr)];
+                    nearer = std::abs(row - p.cam_pos.y) < std::abs(row - (*p.all_cams)[owner].y);
+                }
                 if (nearer)
                     owner = p.frame_index;
             }
@@ -318,92 +340,84 @@ void sort_by_value(std::vector<T>& items) {
 // Fills unknown heights from known neighbours, lowest first (a priority
 // flood): holes beside caps are the casing the cap hid (occlusion) or
 // blurred (edge fattening), so the lower side of a hole fills it. A cell is
-// filled only within `reach` cells of a measured one. Returns the mask of
-// cells filled.
-void fill_from_lower_neighbours(cv::Mat1f& height, const cv::Mat1b& fillable, int reach, cv::Mat1b& filled,
-                                cv::Mat1i& source) {
-    // `fillable`: the unknown cells this fill may set.
-    const int w = height.cols, h = height.rows;
-    struct Seed {
-        float value;
-        int index;
-    };
-    // Seeds: the known neighbours of unknown cells (holes are few).
-    std::vector<Seed> seeds;
-    cv::Mat1b seeded(height.size(), uint8_t{0});
-    for (int r = 0; r < h; ++r) {
-        const float* row = height.ptr<float>(r);
-        const uint8_t* can = fillable.ptr<uint8_t>(r);
-        for (int c = 0; c < w; ++c) {
-            if (!can[c] || !std::isnan(row[c]))
-                continue;
-            for (int dr = -1; dr <= 1; ++dr)
-                for (int dc = -1; dc <= 1; ++dc) {
-                    const int rr = r + dr, cc = c + dc;
-                    if (rr < 0 || cc < 0 || rr >= h || cc >= w || std::isnan(height(rr, cc)) || seeded(rr, cc))
-                        continue;
-                    seeded(rr, cc) = 1;
-                    seeds.push_back({height(rr, cc), rr * w + cc});
-                }
-        }
-    }
-    // A filled cell takes its seed's value unchanged, so processing the seeds
-    // from the lowest up, each flooding breadth-first within reach, is the
-    // priority flood without a heap: every cell is filled once.
-    sort_by_value(seeds);
-    std::vector<std::pair<int, int>> frontier, next; // (index, distance)
-    for (const Seed& seed : seeds) {
-        frontier.assign(1, {seed.index, 0});
-        while (!frontier.empty()) {
-            next.clear();
-            for (const auto& [index, dist] : frontier) {
-                if (dist >= reach)
-                    continue;
-                const int r = index / w, c = index % w;
-                for (int dr = -1; dr <= 1; ++dr)
-                    for (int dc = -1; dc <= 1; ++dc) {
-                        const int rr = r + dr, cc = c + dc;
-                        if (rr < 0 || cc < 0 || rr >= h || cc >= w || !fillable(rr, cc) || !std::isnan(height(rr, cc)))
-                            continue;
-                        height(rr, cc) = seed.value;
-                        filled(rr, cc) = 255;
-                        source(rr, cc) = seed.index;
-                        next.emplace_back(rr * w + cc, dist + 1);
-                    }
-            }
-            frontier.swap(next);
-        }
-    }
-}
-
-// Unknown (NaN) cells. (OpenCV's compare does not mark NaN != NaN.)
-cv::Mat1b nan_mask(const cv::Mat1f& m) {
-    cv::Mat1b out(m.size());
-    for (int r = 0; r < m.rows; ++r) {
-        const float* in = m.ptr<float>(r);
-        uint8_t* o = out.ptr<uint8_t>(r);
-        for (int c = 0; c < m.cols; ++c)
-            o[c] = std::isnan(in[c]) ? 255 : 0;
-    }
-    return out;
-}
-
-// Holes are filled (and marked in `filled`) lowest side first, each cell
-// within `reach` of a measured one. Farther than that (the floor hidden
-// behind a bin, the far side of a tall cap at the bed's edge) no frame saw:
-// it stays unknown. (The holes beside touching caps join into one web
-// across the bed, so the size of a hole cannot tell a hole from an unseen
-// region; the distance can.) `source` gets, for each filled cell, the index
-// of the measured cell its height came from (-1 elsewhere): the colour of
-// hidden cells.
+// filled only within `reach` cells of a measured one. Farther than that (the
+// floor hidden behind a bin, the far side of a tall cap at the bed's edge)
+// no frame saw: it stays unknown. (The holes beside touching caps join into
+// one web across the bed, so the size of a hole cannot tell a hole from an
+// unseen region; the distance can.) Returns the mask of cells filled;
+// `source` gets, for each filled cell, the index of the measured cell its
+// height came from (-1 elsewhere): the colour of hidden cells.
 cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
+    const int w = height.cols, h = height.rows;
     cv::Mat1b filled(height.size(), uint8_t{0});
     source.create(height.size());
     source.setTo(-1);
     if (reach <= 0)
         return filled;
-    const cv::Mat1b unknown = nan_mask(height);
-    fill_from_lower_neighbours(height, unknown, reach, filled, source);
+    CV_Assert(height.isContinuous());
+    // The flood works on a copy padded by one cell, so that neighbours need
+    // no bounds test: `open` marks the unknown cells not yet filled, `known`
+    // the measured ones (the padding is neither).
+    const int pw = w + 2;
+    const auto padded = [pw](int r, int c) { return (r + 1) * pw + c + 1; };
+    std::vector<uint8_t> open(static_cast<size_t>((h + 2) * pw), 0), known(open.size(), 0);
+    for (int r = 0; r < h; ++r) {
+        const float* row = height.ptr<float>(r);
+        uint8_t* o = &open[static_cast<size_t>(padded(r, 0))];
+        uint8_t* k = &known[static_cast<size_t>(padded(r, 0))];
+        for (int c = 0; c < w; ++c) {
+            o[c] = std::isnan(row[c]) ? 1 : 0;
+            k[c] = static_cast<uint8_t>(1 - o[c]);
+        }
+    }
+    const std::array<int, 8> neighbours{-pw - 1, -pw, -pw + 1, -1, 1, pw - 1, pw, pw + 1}; // row-major order
+    const auto unpadded = [pw, w](int p) { return (p / pw - 1) * w + (p % pw - 1); };
+    struct Seed {
+        float value;
+        int index; // padded
+    };
+    // Seeds: the known neighbours of unknown cells (holes are few), each once.
+    std::vector<Seed> seeds;
+    std::vector<uint8_t> seeded(open.size(), 0);
+    float* heights = height.ptr<float>();
+    for (int r = 0; r < h; ++r)
+        for (int c = 0; c < w; ++c) {
+            const int p = padded(r, c);
+            if (!open[static_cast<size_t>(p)])
+                continue;
+            for (const int d : neighbours) {
+                const auto q = static_cast<size_t>(p + d);
+                if (!known[q] || seeded[q])
+                    continue;
+                seeded[q] = 1;
+                seeds.push_back({heights[unpadded(p + d)], p + d});
+            }
+        }
+    // A filled cell takes its seed's value unchanged, so processing the seeds
+    // from the lowest up, each flooding breadth-first within reach, is the
+    // priority flood without a heap: every cell is filled once.
+    sort_by_value(seeds);
+    std::vector<int> frontier, next;
+    for (const Seed& seed : seeds) {
+        const int seed_index = unpadded(seed.index);
+        frontier.assign(1, seed.index);
+        for (int dist = 0; dist < reach && !frontier.empty(); ++dist) {
+            next.clear();
+            for (const int p : frontier)
+                for (const int d : neighbours) {
+                    const int q = p + d;
+                    if (!open[static_cast<size_t>(q)])
+                        continue;
+                    open[static_cast<size_t>(q)] = 0;
+                    const int i = unpadded(q);
+                    heights[i] = seed.value;
+                    filled.ptr<uint8_t>()[i] = 255;
+                    source.ptr<int>()[i] = seed_index;
+                    next.push_back(q);
+                }
+            frontier.swap(next);
+        }
+    }
     return filled;
 }
 

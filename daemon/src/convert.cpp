@@ -43,6 +43,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.cap_colour_share = s.cap_colour_share;
     c.min_dynamic_mm = s.min_dynamic_mm;
     c.split_min_dynamic_mm = s.split_min_dynamic_mm;
+    c.reclaim_grow_mm = s.reclaim_grow_mm;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;

@@ -52,10 +52,13 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     const auto t_segment = Clock::now();
     const pipeline::SegmentConfig segment_config = to_pipeline(config.segment);
     out.segmentation = pipeline::segment(out.mosaic.rgb, out.mosaic.height_mm, out.mosaic.raster, segment_config);
-    // Our tracker's prior: caps the previous scan told apart stay apart.
-    if (tracker && tracker->config().method == pipeline::TrackMethod::Bed)
+    // Our tracker's prior: caps the previous scan told apart stay apart, and
+    // a cap that still stands where the previous scan saw it is still there.
+    if (tracker && tracker->config().method == pipeline::TrackMethod::Bed) {
         pipeline::split_by_previous(out.segmentation, tracker->previous_labels(), tracker->previous_established(),
                                     out.mosaic.raster, segment_config);
+        pipeline::reclaim_previous(out.segmentation, tracker->previous_labels(), out.mosaic.raster, segment_config);
+    }
     const double segment_ms = ms_since(t_segment);
 
     const auto t_track = Clock::now();

@@ -14,6 +14,7 @@ std::string config_hash(const Config& c) {
     const std::string text = c.stitch.method + "|" + std::to_string(c.stitch.mm_per_px) + "|" + c.segment.method +
                              "|" + std::to_string(c.segment.min_dynamic_mm) + "|" +
                              std::to_string(c.segment.split_min_dynamic_mm) + "|" +
+                             std::to_string(c.segment.reclaim_grow_mm) + "|" +
                              std::to_string(c.segment.min_cap_edge_mm) + "|" + std::to_string(c.segment.cap_colour_share);
     uint64_t h = 1469598103934665603ull;
     for (const unsigned char ch : text)

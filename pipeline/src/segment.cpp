@@ -1196,6 +1196,7 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
     }
     out.height = pre.height;
     out.flood_height = smoothed;
+    out.foreground = fg;
     cv::Mat1i labels = flood_instances(smoothed, fg, config, &out.markers);
     if (hook)
         hook("flood");
@@ -1399,6 +1400,96 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
     seg.caps = measure_caps(labels, seg.height, raster);
     seg.split_by_previous += splits;
     return splits;
+}
+
+int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Raster& raster,
+                     const SegmentConfig& config) {
+    if (previous_labels.empty() || seg.labels.empty() || previous_labels.size() != seg.labels.size() ||
+        seg.height.empty() || seg.foreground.size() != seg.labels.size())
+        return 0;
+    cv::Mat1i labels = seg.labels.clone();
+    const cv::Mat1i prev = previous_labels;
+    const cv::Mat1f& height = seg.height;
+    const double mm_per_px = std::sqrt(raster.mm_per_px_x * raster.mm_per_px_y);
+    const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
+    double max_prev = 0;
+    cv::minMaxLoc(prev, nullptr, &max_prev);
+    const int prev_count = static_cast<int>(max_prev);
+    if (prev_count <= 0)
+        return 0;
+    // Per previous cap: its pixels that are cap foreground now (cap colour,
+    // cap height, not a rim) and in no instance.
+    const LabelBoxes boxes = label_boxes(prev, prev_count);
+    std::vector<int> free_px(static_cast<size_t>(prev_count) + 1, 0);
+    const auto is_free = [&](int y, int x) { return labels(y, x) == 0 && seg.foreground(y, x) != 0; };
+    for (int y = 0; y < prev.rows; ++y)
+        for (int x = 0; x < prev.cols; ++x)
+            if (prev(y, x) > 0 && is_free(y, x))
+                ++free_px[static_cast<size_t>(prev(y, x))];
+    const int grow_px = std::max(0, static_cast<int>(std::lround(config.reclaim_grow_mm / mm_per_px)));
+    constexpr float kAboveTopMm = 0.5f; // growth stays below the cap's own top (not up a neighbour's flank)
+    int next_label = static_cast<int>(seg.caps.size()) + 1;
+    int reclaimed = 0;
+    for (int p = 1; p <= prev_count; ++p) {
+        const auto pi = static_cast<size_t>(p);
+        const int area = boxes.area[pi];
+        // Only a cap still standing where it stood that no instance holds
+        // even in part (a merge is split_by_previous's).
+        if (area < min_px || 4 * free_px[pi] < 3 * area)
+            continue;
+        const cv::Rect box = (boxes.box[pi] + cv::Size(2 * grow_px, 2 * grow_px) - cv::Point(grow_px, grow_px)) &
+                             cv::Rect(0, 0, labels.cols, labels.rows);
+        cv::Mat1b piece(box.size(), uint8_t{0});
+        for (int y = 0; y < box.height; ++y)
+            for (int x = 0; x < box.width; ++x)
+                if (prev(box.y + y, box.x + x) == p && is_free(box.y + y, box.x + x))
+                    piece(y, x) = 255;
+        // Its largest 8-connected part.
+        cv::Mat1i parts;
+        cv::Mat stats, centroids;
+        const int n = cv::connectedComponentsWithStats(piece, parts, stats, centroids, 8, CV_32S);
+        int best = 0;
+        for (int k = 1; k < n; ++k)
+            if (best == 0 || stats.at<int>(k, cv::CC_STAT_AREA) > stats.at<int>(best, cv::CC_STAT_AREA))
+                best = k;
+        if (best == 0 || stats.at<int>(best, cv::CC_STAT_AREA) < min_px)
+            continue;
+        piece = parts == best;
+        float top = -1e9f;
+        for (int y = 0; y < box.height; ++y)
+            for (int x = 0; x < box.width; ++x)
+                if (piece(y, x))
+                    top = std::max(top, height(box.y + y, box.x + x));
+        for (int g = 0; g < grow_px; ++g) {
+            cv::Mat1b grown;
+            cv::dilate(piece, grown, cv::Mat());
+            for (int y = 0; y < box.height; ++y)
+                for (int x = 0; x < box.width; ++x)
+                    if (grown(y, x) && !piece(y, x) && is_free(box.y + y, box.x + x) &&
+                        height(box.y + y, box.x + x) <= top + kAboveTopMm)
+                        piece(y, x) = 255;
+        }
+        // It must still be a cap: a dome, and round enough.
+        Raster crop_raster = raster;
+        crop_raster.x0_mm += box.x * raster.mm_per_px_x;
+        crop_raster.y0_mm += box.y * raster.mm_per_px_y;
+        crop_raster.width = box.width;
+        crop_raster.height = box.height;
+        cv::Mat1i crop(box.size(), 0);
+        crop.setTo(1, piece);
+        const std::vector<CapMeasurement> m = measure_caps(crop, height(box), crop_raster);
+        if (m.empty() || m[0].height_mm - m[0].outline_height_mm < config.min_dome_mm ||
+            m[0].feret_mm > config.max_elongation * m[0].visible_diameter_mm)
+            continue;
+        labels(box).setTo(next_label++, piece);
+        ++reclaimed;
+    }
+    if (reclaimed == 0)
+        return 0;
+    seg.labels = labels;
+    seg.caps = measure_caps(labels, seg.height, raster);
+    seg.reclaimed += reclaimed;
+    return reclaimed;
 }
 
 Segmentation segment(const cv::Mat& rgb, const cv::Mat& height_mm, const Raster& raster, const SegmentConfig& config,

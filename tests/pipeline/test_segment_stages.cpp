@@ -358,3 +358,97 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
         CHECK(split_by_previous(again, sliver, both, m.raster, lax) == 1);
     }
 }
+
+TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no instance, is found again", "[segment][track]") {
+    // A 36 mm cap and a 12 mm pin on its flank: the flood finds no peak of
+    // the pin's own, and the big cap's instance leaves it out.
+    SyntheticBed bed;
+    bed.width_mm = 120;
+    bed.height_mm = 100;
+    bed.domes = {{50, 50, 36, 26, 10}, {75, 50, 12, 9, 4}};
+    const auto m = render_bed(bed);
+    const cv::Mat1i truth = m.truth;
+    const cv::Mat1f height = m.height;
+    const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255, big_only = cv::Mat1i(truth == 1) / 255;
+    const cv::Mat1b caps_fg = truth > 0;
+    SegmentConfig config;
+    const auto with_foreground = [&](const cv::Mat1i& labels, const cv::Mat1b& fg) {
+        Segmentation s = segmentation_of(labels, height, m.raster);
+        s.foreground = fg;
+        return s;
+    };
+
+    SECTION("the pin comes back as its own instance, the big cap untouched") {
+        Segmentation s = with_foreground(big_only, caps_fg);
+        REQUIRE(s.caps.size() == 1);
+        CHECK(reclaim_previous(s, truth, m.raster, config) == 1);
+        CHECK(s.reclaimed == 1);
+        REQUIRE(s.caps.size() == 2);
+        for (size_t i = 0; i < s.caps.size(); ++i)
+            CHECK(s.caps[i].label == static_cast<int>(i) + 1);
+        const int pin = capwatch::testing::label_on(s.labels, truth, 2);
+        REQUIRE(pin == 2);
+        CHECK(capwatch::testing::iou_of(s.labels, pin, truth, 2) > 0.85);
+        CHECK(s.caps[1].diameter_mm == Approx(12.0).margin(2.0));
+        CHECK(cv::countNonZero(cv::Mat1i(s.labels) == 1) == cv::countNonZero(big_only));
+    }
+    SECTION("it grows back to its size, and not up its neighbour's flank") {
+        // The pin pressed against the big cap's side; the last scan saw it
+        // smaller, and nothing is labelled now.
+        SyntheticBed pressed = bed;
+        pressed.domes[1].x_mm = 73;
+        const auto p = render_bed(pressed);
+        const cv::Mat1i p_truth = p.truth;
+        cv::Mat1b small_pin;
+        cv::erode(cv::Mat1b(p_truth == 2), small_pin, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+        const cv::Mat1i previous = cv::Mat1i(small_pin) / 255;
+        Segmentation s = segmentation_of(cv::Mat1i::zeros(p_truth.size()), p.height, p.raster);
+        s.foreground = p_truth > 0;
+        CHECK(reclaim_previous(s, previous, p.raster, config) == 1);
+        REQUIRE(s.caps.size() == 1);
+        const cv::Mat1b found = cv::Mat1i(s.labels) == 1;
+        CHECK(cv::countNonZero(found) > cv::countNonZero(small_pin));
+        CHECK(cv::countNonZero(found & cv::Mat1b(p_truth == 1)) == 0);
+        CHECK(capwatch::testing::iou_of(s.labels, 1, p_truth, 2) > 0.85);
+    }
+    SECTION("a picked pin leaves casing: nothing to re-claim") {
+        SyntheticBed picked = bed;
+        picked.domes.pop_back();
+        const auto after = render_bed(picked);
+        Segmentation s = segmentation_of(cv::Mat1i(after.truth), after.height, after.raster);
+        s.foreground = cv::Mat1i(after.truth) > 0;
+        CHECK(reclaim_previous(s, truth, after.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+        CHECK(s.reclaimed == 0);
+    }
+    SECTION("a pin that an instance holds is left to the split") {
+        Segmentation s = with_foreground(merged, caps_fg);
+        CHECK(reclaim_previous(s, truth, m.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+    }
+    SECTION("pixels that are not cap foreground (casing colour, a rim) are not taken") {
+        Segmentation s = with_foreground(big_only, cv::Mat1b(truth == 1));
+        CHECK(reclaim_previous(s, truth, m.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+    }
+    SECTION("no dome, no cap: a flat patch stays unclaimed") {
+        cv::Mat1f flat = height.clone();
+        flat.setTo(5.0f, truth == 2);
+        Segmentation s = segmentation_of(big_only, flat, m.raster);
+        s.foreground = caps_fg;
+        CHECK(reclaim_previous(s, truth, m.raster, config) == 0);
+        // It is the dome test that decides: asked for none, it is taken.
+        SegmentConfig lax = config;
+        lax.min_dome_mm = 0.0;
+        Segmentation again = segmentation_of(big_only, flat, m.raster);
+        again.foreground = caps_fg;
+        CHECK(reclaim_previous(again, truth, m.raster, lax) == 1);
+    }
+    SECTION("no previous scan, or no foreground: nothing changes") {
+        Segmentation s = with_foreground(big_only, caps_fg);
+        CHECK(reclaim_previous(s, cv::Mat(), m.raster, config) == 0);
+        Segmentation bare = segmentation_of(big_only, height, m.raster);
+        CHECK(reclaim_previous(bare, truth, m.raster, config) == 0);
+        CHECK(bare.caps.size() == 1);
+    }
+}

@@ -98,6 +98,7 @@ struct SegmentSettings {
     double cap_colour_share = 0.22;
     double min_dynamic_mm = 2.2;
     double split_min_dynamic_mm = 0.5;
+    double reclaim_grow_mm = 2.0;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

@@ -80,6 +80,8 @@ struct SegmentConfig {
     double split_min_dynamic_mm = 0.5;   // split_by_previous: each piece's top this far above where
                                          //   it meets the others (the previous scan vouches for
                                          //   the pieces, so less than min_dynamic_mm)
+    double reclaim_grow_mm = 2.0;        // reclaim_previous: a re-claimed cap may grow this much
+                                         //   past its previous outline (pins grow ~1 mm a scan)
     double max_hole_mm2 = 20.0;          // foreground holes up to this are filled (flecks, missing depth)
     double structure_run_mm = 100.0;     // level runs this long are rims or walls, not caps
     double structure_level_mm = 1.5;     //   ("level": height changes less than this per ~3 mm)
@@ -120,8 +122,10 @@ struct Segmentation {
     int markers = 0;                    // markers found before validation
     int rejected = 0;                   // instances rejected (structure, not dome-shaped, specks)
     int split_by_previous = 0;          // instances split by split_by_previous()
+    int reclaimed = 0;                  // instances added by reclaim_previous()
     cv::Mat1f height;                   // watershed: height above the casing the caps were measured on ...
     cv::Mat1f flood_height;             //   ... and the surface the flood ran on (for split_by_previous)
+    cv::Mat1b foreground;               //   ... and its foreground (for reclaim_previous), 255 = cap pixel
 };
 
 // Called at each stage boundary with the name of the stage just finished, so
@@ -234,6 +238,23 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels, const cv::Mat1f&
 // number of instances split. Watershed segmentations only.
 int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const std::vector<char>& established,
                       const Raster& raster, const SegmentConfig& config);
+
+// Temporal re-claim (beyond the paper): a pin at the foot of a big cap
+// sits on the big cap's flank in the height map, so the flood finds no peak
+// of its own and the big cap's validation trims it off: a cap seen for
+// scans vanishes while it still stands there. A previous cap at least three
+// quarters of whose pixels are now cap foreground (cap colour and height,
+// no rim) in no instance becomes an instance again: the largest connected
+// part of those pixels, grown by up to `reclaim_grow_mm` into free
+// foreground no higher than its own top (a pin grows; its neighbour's flank
+// is higher), kept only if it is a dome (`min_dome_mm`), round enough
+// (`max_elongation`) and at least `min_cap_area_mm2`. A harvested cap
+// leaves casing behind and is not re-claimed; a cap that an instance holds
+// in part is split_by_previous()'s. Every cap is measured again. Returns the
+// number of instances added. Watershed segmentations only (it needs their
+// `foreground`); run it after split_by_previous().
+int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Raster& raster,
+                     const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

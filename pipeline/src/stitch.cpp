@@ -423,28 +423,34 @@ cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
 
 // The mean gray value of the cells of `rect` of a matching grid, 8-bit
 // (rounded as convertTo rounds), holes set to the mean of the whole grid
-// so they neither add nor remove correlation.
+// so they neither add nor remove correlation. One pass: each cell's mean is
+// divided out once, for the grid's mean and the image alike.
 cv::Mat1b grid_image(const OrthoGrid& grid, const cv::Rect& rect) {
     double sum = 0;
     long n = 0;
+    cv::Mat1b img(rect.height, rect.width);
+    cv::Mat1b hole_mask(rect.height, rect.width, uint8_t{0});
     for (int r = 0; r < grid.raster.height; ++r) {
         const float* vs = grid.value_sum.ptr<float>(r);
         const float* cn = grid.count.ptr<float>(r);
-        for (int c = 0; c < grid.raster.width; ++c)
+        const bool in_rows = r >= rect.y && r < rect.y + rect.height;
+        uint8_t* out = in_rows ? img.ptr<uint8_t>(r - rect.y) - rect.x : nullptr;
+        uint8_t* hole = in_rows ? hole_mask.ptr<uint8_t>(r - rect.y) - rect.x : nullptr;
+        for (int c = 0; c < grid.raster.width; ++c) {
+            const bool in_rect = in_rows && c >= rect.x && c < rect.x + rect.width;
             if (cn[c] > 0) {
-                sum += vs[c] / cn[c];
+                const float mean = vs[c] / cn[c];
+                sum += mean;
                 ++n;
+                if (in_rect)
+                    out[c] = cv::saturate_cast<uint8_t>(mean);
+            } else if (in_rect) {
+                hole[c] = 255;
             }
+        }
     }
     const uint8_t hole = cv::saturate_cast<uint8_t>(n ? static_cast<float>(sum / static_cast<double>(n)) : 0.0f);
-    cv::Mat1b img(rect.height, rect.width);
-    for (int r = 0; r < rect.height; ++r) {
-        const float* vs = grid.value_sum.ptr<float>(rect.y + r) + rect.x;
-        const float* cn = grid.count.ptr<float>(rect.y + r) + rect.x;
-        uint8_t* out = img.ptr<uint8_t>(r);
-        for (int c = 0; c < rect.width; ++c)
-            out[c] = cn[c] > 0 ? cv::saturate_cast<uint8_t>(vs[c] / cn[c]) : hole;
-    }
+    img.setTo(hole, hole_mask);
     return img;
 }
 

@@ -166,12 +166,33 @@ LabelBoxes label_boxes(const cv::Mat1i& labels, int count) {
     return b;
 }
 
+// The highest label of a CV_32S label image (0 when it has none).
+int max_label(const cv::Mat1i& labels) {
+    double hi = 0;
+    cv::minMaxLoc(labels, nullptr, &hi);
+    return std::max(0, static_cast<int>(hi));
+}
+
+// The smallest cap's area, in pixels of `raster`.
+int min_cap_px(const Raster& raster, const SegmentConfig& config) {
+    const double mm_per_px = std::sqrt(raster.mm_per_px_x * raster.mm_per_px_y);
+    return std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
+}
+
+// The part `box` of `raster`, as a raster of its own.
+Raster sub_raster(const Raster& raster, const cv::Rect& box) {
+    Raster r = raster;
+    r.x0_mm += box.x * raster.mm_per_px_x;
+    r.y0_mm += box.y * raster.mm_per_px_y;
+    r.width = box.width;
+    r.height = box.height;
+    return r;
+}
+
 // Per label: keep the largest 8-connected piece, fill its holes, drop it if
 // under `min_px`. Returns the surviving count after compaction.
 int clean_labels(cv::Mat1i& labels, int min_px) {
-    double hi = 0;
-    cv::minMaxLoc(labels, nullptr, &hi);
-    const int count = static_cast<int>(hi);
+    const int count = max_label(labels);
     if (count <= 0)
         return 0;
     const LabelBoxes boxes = label_boxes(labels, count);
@@ -1247,8 +1268,7 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
     cv::Mat1i labels = seg.labels;
     const cv::Mat1i prev = previous_labels;
     const int w = labels.cols, h = labels.rows;
-    const double mm_per_px = std::sqrt(raster.mm_per_px_x * raster.mm_per_px_y);
-    const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
+    const int min_px = min_cap_px(raster, config);
     // Overlap of each instance with each previous one, and the previous areas.
     std::unordered_map<uint64_t, int> inter;
     std::unordered_map<int, int> prev_area;
@@ -1376,13 +1396,8 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
             for (int x = 0; x < box.width; ++x)
                 if (inside(x, y))
                     crop(y, x) = piece(y, x);
-        Raster crop_raster = raster;
-        crop_raster.x0_mm += box.x * raster.mm_per_px_x;
-        crop_raster.y0_mm += box.y * raster.mm_per_px_y;
-        crop_raster.width = box.width;
-        crop_raster.height = box.height;
         bool shaped = true;
-        for (const CapMeasurement& m : measure_caps(crop, seg.height(box), crop_raster))
+        for (const CapMeasurement& m : measure_caps(crop, seg.height(box), sub_raster(raster, box)))
             shaped = shaped && m.feret_mm <= config.max_elongation * m.visible_diameter_mm &&
                      m.visible_diameter_mm <= 1.5 * config.max_cap_diameter_mm;
         if (!shaped)
@@ -1411,10 +1426,8 @@ int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Ra
     const cv::Mat1i prev = previous_labels;
     const cv::Mat1f& height = seg.height;
     const double mm_per_px = std::sqrt(raster.mm_per_px_x * raster.mm_per_px_y);
-    const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
-    double max_prev = 0;
-    cv::minMaxLoc(prev, nullptr, &max_prev);
-    const int prev_count = static_cast<int>(max_prev);
+    const int min_px = min_cap_px(raster, config);
+    const int prev_count = max_label(prev);
     if (prev_count <= 0)
         return 0;
     // Per previous cap: its pixels that are cap foreground now (cap colour,
@@ -1470,14 +1483,9 @@ int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Ra
                         piece(y, x) = 255;
         }
         // It must still be a cap: a dome, and round enough.
-        Raster crop_raster = raster;
-        crop_raster.x0_mm += box.x * raster.mm_per_px_x;
-        crop_raster.y0_mm += box.y * raster.mm_per_px_y;
-        crop_raster.width = box.width;
-        crop_raster.height = box.height;
         cv::Mat1i crop(box.size(), 0);
         crop.setTo(1, piece);
-        const std::vector<CapMeasurement> m = measure_caps(crop, height(box), crop_raster);
+        const std::vector<CapMeasurement> m = measure_caps(crop, height(box), sub_raster(raster, box));
         if (m.empty() || m[0].height_mm - m[0].outline_height_mm < config.min_dome_mm ||
             m[0].feret_mm > config.max_elongation * m[0].visible_diameter_mm)
             continue;

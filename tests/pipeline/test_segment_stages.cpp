@@ -282,6 +282,15 @@ Segmentation segmentation_of(const cv::Mat1i& labels, const cv::Mat1f& height, c
     return s;
 }
 
+// A 36 mm cap and a 12 mm pin touching its side, lower than its flank.
+SyntheticBed pin_beside_cap() {
+    SyntheticBed bed;
+    bed.width_mm = 120;
+    bed.height_mm = 100;
+    bed.domes = {{50, 50, 36, 26, 10}, {75, 50, 12, 9, 4}};
+    return bed;
+}
+
 // Cap 1 of `truth` as label 1, its pixels inside `part` as label 2: how a
 // previous scan that cut it would have labelled it.
 cv::Mat1i cut_cap(const cv::Mat1i& truth, const cv::Rect& part) {
@@ -294,12 +303,7 @@ cv::Mat1i cut_cap(const cv::Mat1i& truth, const cv::Rect& part) {
 } // namespace
 
 TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where the last scan saw two caps", "[segment][track]") {
-    // A 36 mm cap and a 12 mm pin touching its side, lower than its flank.
-    SyntheticBed bed;
-    bed.width_mm = 120;
-    bed.height_mm = 100;
-    bed.domes = {{50, 50, 36, 26, 10}, {75, 50, 12, 9, 4}};
-    const auto m = render_bed(bed);
+    const auto m = render_bed(pin_beside_cap());
     const cv::Mat1i truth = m.truth;
     const cv::Mat1f height = m.height;
     const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255, one = cv::Mat1i(truth == 1) / 255;
@@ -360,12 +364,9 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
 }
 
 TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no instance, is found again", "[segment][track]") {
-    // A 36 mm cap and a 12 mm pin on its flank: the flood finds no peak of
-    // the pin's own, and the big cap's instance leaves it out.
-    SyntheticBed bed;
-    bed.width_mm = 120;
-    bed.height_mm = 100;
-    bed.domes = {{50, 50, 36, 26, 10}, {75, 50, 12, 9, 4}};
+    // The pin on the big cap's flank: the flood finds no peak of the pin's
+    // own, and the big cap's instance leaves it out.
+    const SyntheticBed bed = pin_beside_cap();
     const auto m = render_bed(bed);
     const cv::Mat1i truth = m.truth;
     const cv::Mat1f height = m.height;

@@ -708,6 +708,34 @@ cv::Mat resolve_overlaps(const std::vector<InstanceMask>& masks, cv::Size size, 
 
 // --- our method --------------------------------------------------------------
 
+namespace {
+
+// structure_mask's level test over one row: whether the surface at each
+// column is a tall level ridge along x (lx) and along y (ly). The surface
+// falls away from a rim on at least one side (a cap may stand beside it on
+// the other); a line along the valleys of a pack of caps is level too, but
+// caps rise on both sides. The rows come from a copy with a replicated
+// border of `side` (so no neighbour needs clamping) and do not alias the
+// outputs (__restrict, a GCC and Clang extension): without both, GCC does
+// not vectorise this loop (measured: it was 9.5 ms of a dense mosaic's
+// segmentation).
+void level_row(const float* __restrict row, const float* __restrict up2, const float* __restrict down2,
+               const float* __restrict up_side, const float* __restrict down_side, int w, int side, float tall,
+               float level, uint8_t* __restrict lx, uint8_t* __restrict ly) {
+    for (int x = 0; x < w; ++x) {
+        const float v = row[x];
+        const bool is_tall = v > tall;
+        const bool ridge_x = (up_side[x] - v < level) | (down_side[x] - v < level);
+        const bool ridge_y = (row[x - side] - v < level) | (row[x + side] - v < level);
+        const bool flat_x = (std::abs(row[x - 2] - v) < level) & (std::abs(row[x + 2] - v) < level);
+        const bool flat_y = (std::abs(up2[x] - v) < level) & (std::abs(down2[x] - v) < level);
+        lx[x] = (is_tall & ridge_x & flat_x) ? 255 : 0;
+        ly[x] = (is_tall & ridge_y & flat_y) ? 255 : 0;
+    }
+}
+
+} // namespace
+
 cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const SegmentConfig& config) {
     cv::Mat1b structure = cv::Mat1b::zeros(raw_height.size());
     if (raw_height.empty())
@@ -728,24 +756,13 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
     const auto tall = static_cast<float>(config.min_cap_edge_mm);
     const int w = height.cols, h = height.rows;
     const int side = std::max(2, static_cast<int>(std::lround(6.0 / mm_per_px)));
-    cv::Mat1b level_x = cv::Mat1b::zeros(height.size()), level_y = cv::Mat1b::zeros(height.size());
+    cv::Mat1b level_x(height.size()), level_y(height.size());
+    cv::Mat1f padded; // replicated border: the neighbour of a border pixel is itself, as clamping would give
+    cv::copyMakeBorder(height, padded, side, side, side, side, cv::BORDER_REPLICATE);
+    const auto at = [&](int y) { return padded.ptr<float>(y + side) + side; };
     for (int y = 0; y < h; ++y)
-        for (int x = 0; x < w; ++x) {
-            const float v = height(y, x);
-            if (v <= tall)
-                continue;
-            const float l = height(y, std::max(0, x - 2)), r = height(y, std::min(w - 1, x + 2));
-            const float u = height(std::max(0, y - 2), x), d = height(std::min(h - 1, y + 2), x);
-            // The surface falls away from a rim on at least one side (a cap
-            // may stand beside it on the other); a line along the valleys
-            // of a pack of caps is level too, but caps rise on both sides.
-            const float u6 = height(std::max(0, y - side), x), d6 = height(std::min(h - 1, y + side), x);
-            const float l6 = height(y, std::max(0, x - side)), r6 = height(y, std::min(w - 1, x + side));
-            const bool ridge_x = u6 - v < level || d6 - v < level;
-            const bool ridge_y = l6 - v < level || r6 - v < level;
-            level_x(y, x) = ridge_x && std::abs(l - v) < level && std::abs(r - v) < level ? 255 : 0;
-            level_y(y, x) = ridge_y && std::abs(u - v) < level && std::abs(d - v) < level ? 255 : 0;
-        }
+        level_row(at(y), at(y - 2), at(y + 2), at(y - side), at(y + side), w, side, tall, level,
+                  level_x.ptr<uint8_t>(y), level_y.ptr<uint8_t>(y));
     // Runs of `run` or more, whose height stays within `span` over their
     // whole length (a rim does; a line through a pack of caps only stays
     // locally level): an opening by a line with a height condition, one

@@ -1043,116 +1043,150 @@ std::vector<float> sector_radii(const std::vector<cv::Point>& outline, const Cap
 
 } // namespace
 
+namespace {
+
+// The measurements of label `l` of `labels`, whose pixels lie in `box`
+// (empty: none). Depends only on the label's own pixels and on which of
+// their 4-neighbours are casing (0) or another cap (> 0).
+CapMeasurement measure_one(const cv::Mat1i& labels, const cv::Mat1f& height, const Raster& raster, int l,
+                           const cv::Rect& box) {
+    CapMeasurement m;
+    m.label = l;
+    if (box.empty())
+        return m;
+    const double sx = raster.mm_per_px_x, sy = raster.mm_per_px_y;
+    const cv::Rect all(0, 0, labels.cols, labels.rows);
+    std::vector<float> heights, edge_heights;
+    double cx = 0, cy = 0;
+    // Outline points half way between an inside pixel and an outside
+    // neighbour: the free ones (casing outside) trace the cap's true
+    // edge; the ones against another cap are where it is hidden.
+    std::vector<cv::Point2f> free_edge;
+    std::vector<cv::Point> outline;
+    int edge_total = 0, edge_hidden = 0;
+    for (int y = box.y; y < box.y + box.height; ++y)
+        for (int x = box.x; x < box.x + box.width; ++x) {
+            if (labels(y, x) != l)
+                continue;
+            ++m.area_px;
+            cx += x;
+            cy += y;
+            heights.push_back(height(y, x));
+            const cv::Point nb[4] = {{x - 1, y}, {x + 1, y}, {x, y - 1}, {x, y + 1}};
+            bool on_edge = false;
+            for (const cv::Point& q : nb) {
+                const int other = all.contains(q) ? labels(q.y, q.x) : 0;
+                if (other == l)
+                    continue;
+                on_edge = true;
+                ++edge_total;
+                if (other > 0)
+                    ++edge_hidden;
+                else
+                    free_edge.emplace_back(0.5f * static_cast<float>(x + q.x), 0.5f * static_cast<float>(y + q.y));
+            }
+            if (on_edge) {
+                edge_heights.push_back(height(y, x));
+                outline.emplace_back(x, y);
+            }
+        }
+    cx /= m.area_px;
+    cy /= m.area_px;
+    m.centroid_x_mm = raster.x_of(cx);
+    m.centroid_y_mm = raster.y_of(cy);
+    m.area_mm2 = m.area_px * sx * sy;
+    m.visible_diameter_mm = 2.0 * std::sqrt(m.area_mm2 / kPi);
+    m.hidden_share = edge_total ? static_cast<double>(edge_hidden) / edge_total : 0.0;
+
+    // Height: a robust top percentile, not the noisiest pixel.
+    const auto top = heights.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(heights.size() - 1));
+    std::nth_element(heights.begin(), top, heights.end());
+    m.height_mm = *top;
+    m.outline_height_mm = median_of(edge_heights);
+
+    // Feret from the hull of the outline pixels (their outer corners:
+    // a 1 px mask is 1 px wide, not 0).
+    if (!outline.empty()) {
+        std::vector<cv::Point> hull;
+        cv::convexHull(outline, hull);
+        double feret2 = 0;
+        for (size_t i = 0; i < hull.size(); ++i)
+            for (size_t j = i + 1; j < hull.size(); ++j) {
+                const double dx = (hull[i].x - hull[j].x) * sx, dy = (hull[i].y - hull[j].y) * sy;
+                feret2 = std::max(feret2, dx * dx + dy * dy);
+            }
+        m.feret_mm = std::sqrt(feret2) + 0.5 * (sx + sy);
+    }
+    // 4 pi A / P^2. The perimeter is the crack length (pixel sides
+    // between inside and outside) times pi/4, which is unbiased for the
+    // smooth convex outlines of caps (a digital disc's crack length is
+    // 8r, its perimeter 2 pi r).
+    const double perimeter_mm = 0.25 * kPi * edge_total * 0.5 * (sx + sy);
+    m.circularity = perimeter_mm > 0 ? std::min(1.0, 4.0 * kPi * m.area_mm2 / (perimeter_mm * perimeter_mm)) : 0.0;
+
+    // The whole cap: an ellipse through the free outline when the cap is
+    // partly hidden and enough of its edge shows; else the visible disc.
+    m.x_mm = m.centroid_x_mm;
+    m.y_mm = m.centroid_y_mm;
+    m.diameter_mm = m.visible_diameter_mm;
+    if (m.hidden_share > 0.05 && free_edge.size() >= 12 && m.hidden_share < 0.6) {
+        const cv::RotatedRect e = cv::fitEllipse(free_edge);
+        const double a = 0.5 * e.size.width * sx, b = 0.5 * e.size.height * sy;
+        const double d = 2.0 * std::sqrt(std::max(0.0, a * b));
+        const double ratio = std::max(a, b) / std::max(1e-9, std::min(a, b));
+        // Accept a plausible whole cap: larger than what shows, not wildly so.
+        if (std::isfinite(d) && ratio < 1.6 && d >= m.visible_diameter_mm && d < 1.6 * m.visible_diameter_mm) {
+            m.diameter_mm = d;
+            m.x_mm = raster.x_of(e.center.x);
+            m.y_mm = raster.y_of(e.center.y);
+        }
+    }
+    m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+    m.outline_radius_mm = sector_radii(outline, m, raster);
+    return m;
+}
+
+// Measures `changed` labels of seg.labels (1..max) again, and every cap
+// whose pixels touch `touched` (CV_8U, may be empty): those caps' outlines
+// changed between casing and cap. New labels (above seg.caps.size()) are
+// appended in order. The result equals measure_caps() of the whole image.
+void remeasure(Segmentation& seg, const std::vector<int>& changed, const cv::Mat1b& touched, const Raster& raster) {
+    const cv::Mat1i labels = seg.labels;
+    const int count = max_label(labels);
+    std::vector<char> redo(static_cast<size_t>(count) + 1, 0);
+    for (const int l : changed)
+        redo[static_cast<size_t>(l)] = 1;
+    if (!touched.empty())
+        for (int y = 0; y < labels.rows; ++y)
+            for (int x = 0; x < labels.cols; ++x) {
+                if (!touched(y, x))
+                    continue;
+                const cv::Point nb[4] = {{x - 1, y}, {x + 1, y}, {x, y - 1}, {x, y + 1}};
+                for (const cv::Point& q : nb)
+                    if (q.x >= 0 && q.y >= 0 && q.x < labels.cols && q.y < labels.rows)
+                        redo[static_cast<size_t>(labels(q.y, q.x))] = 1;
+            }
+    const LabelBoxes boxes = label_boxes(labels, count);
+    seg.caps.resize(static_cast<size_t>(count));
+    for (int l = 1; l <= count; ++l)
+        if (redo[static_cast<size_t>(l)] || seg.caps[static_cast<size_t>(l - 1)].label != l)
+            seg.caps[static_cast<size_t>(l - 1)] = measure_one(labels, seg.height, raster, l, boxes.box[static_cast<size_t>(l)]);
+}
+
+} // namespace
+
 std::vector<CapMeasurement> measure_caps(const cv::Mat& labels_in, const cv::Mat1f& height, const Raster& raster) {
     std::vector<CapMeasurement> caps;
     if (labels_in.empty())
         return caps;
     const cv::Mat1i labels = labels_in;
-    double hi = 0;
-    cv::minMaxLoc(labels, nullptr, &hi);
-    const int count = static_cast<int>(hi);
+    const int count = max_label(labels);
     if (count <= 0)
         return caps;
     const LabelBoxes boxes = label_boxes(labels, count);
-    const double sx = raster.mm_per_px_x, sy = raster.mm_per_px_y;
-    const cv::Rect all(0, 0, labels.cols, labels.rows);
-    caps.resize(static_cast<size_t>(count));
-    std::vector<float> heights, edge_heights;
-    for (int l = 1; l <= count; ++l) {
-        CapMeasurement& m = caps[static_cast<size_t>(l - 1)];
-        m.label = l;
-        const cv::Rect box = boxes.box[static_cast<size_t>(l)];
-        if (box.empty())
-            continue;
-        heights.clear();
-        double cx = 0, cy = 0;
-        // Outline points half way between an inside pixel and an outside
-        // neighbour: the free ones (casing outside) trace the cap's true
-        // edge; the ones against another cap are where it is hidden.
-        std::vector<cv::Point2f> free_edge;
-        std::vector<cv::Point> outline;
-        edge_heights.clear();
-        int edge_total = 0, edge_hidden = 0;
-        for (int y = box.y; y < box.y + box.height; ++y)
-            for (int x = box.x; x < box.x + box.width; ++x) {
-                if (labels(y, x) != l)
-                    continue;
-                ++m.area_px;
-                cx += x;
-                cy += y;
-                heights.push_back(height(y, x));
-                const cv::Point nb[4] = {{x - 1, y}, {x + 1, y}, {x, y - 1}, {x, y + 1}};
-                bool on_edge = false;
-                for (const cv::Point& q : nb) {
-                    const int other = all.contains(q) ? labels(q.y, q.x) : 0;
-                    if (other == l)
-                        continue;
-                    on_edge = true;
-                    ++edge_total;
-                    if (other > 0)
-                        ++edge_hidden;
-                    else
-                        free_edge.emplace_back(0.5f * static_cast<float>(x + q.x), 0.5f * static_cast<float>(y + q.y));
-                }
-                if (on_edge) {
-                    edge_heights.push_back(height(y, x));
-                    outline.emplace_back(x, y);
-                }
-            }
-        cx /= m.area_px;
-        cy /= m.area_px;
-        m.centroid_x_mm = raster.x_of(cx);
-        m.centroid_y_mm = raster.y_of(cy);
-        m.area_mm2 = m.area_px * sx * sy;
-        m.visible_diameter_mm = 2.0 * std::sqrt(m.area_mm2 / kPi);
-        m.hidden_share = edge_total ? static_cast<double>(edge_hidden) / edge_total : 0.0;
-
-        // Height: a robust top percentile, not the noisiest pixel.
-        const auto top = heights.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(heights.size() - 1));
-        std::nth_element(heights.begin(), top, heights.end());
-        m.height_mm = *top;
-        m.outline_height_mm = median_of(edge_heights);
-
-        // Feret from the hull of the outline pixels (their outer corners:
-        // a 1 px mask is 1 px wide, not 0).
-        if (!outline.empty()) {
-            std::vector<cv::Point> hull;
-            cv::convexHull(outline, hull);
-            double feret2 = 0;
-            for (size_t i = 0; i < hull.size(); ++i)
-                for (size_t j = i + 1; j < hull.size(); ++j) {
-                    const double dx = (hull[i].x - hull[j].x) * sx, dy = (hull[i].y - hull[j].y) * sy;
-                    feret2 = std::max(feret2, dx * dx + dy * dy);
-                }
-            m.feret_mm = std::sqrt(feret2) + 0.5 * (sx + sy);
-        }
-        // 4 pi A / P^2. The perimeter is the crack length (pixel sides
-        // between inside and outside) times pi/4, which is unbiased for the
-        // smooth convex outlines of caps (a digital disc's crack length is
-        // 8r, its perimeter 2 pi r).
-        const double perimeter_mm = 0.25 * kPi * edge_total * 0.5 * (sx + sy);
-        m.circularity = perimeter_mm > 0 ? std::min(1.0, 4.0 * kPi * m.area_mm2 / (perimeter_mm * perimeter_mm)) : 0.0;
-
-        // The whole cap: an ellipse through the free outline when the cap is
-        // partly hidden and enough of its edge shows; else the visible disc.
-        m.x_mm = m.centroid_x_mm;
-        m.y_mm = m.centroid_y_mm;
-        m.diameter_mm = m.visible_diameter_mm;
-        if (m.hidden_share > 0.05 && free_edge.size() >= 12 && m.hidden_share < 0.6) {
-            const cv::RotatedRect e = cv::fitEllipse(free_edge);
-            const double a = 0.5 * e.size.width * sx, b = 0.5 * e.size.height * sy;
-            const double d = 2.0 * std::sqrt(std::max(0.0, a * b));
-            const double ratio = std::max(a, b) / std::max(1e-9, std::min(a, b));
-            // Accept a plausible whole cap: larger than what shows, not wildly so.
-            if (std::isfinite(d) && ratio < 1.6 && d >= m.visible_diameter_mm && d < 1.6 * m.visible_diameter_mm) {
-                m.diameter_mm = d;
-                m.x_mm = raster.x_of(e.center.x);
-                m.y_mm = raster.y_of(e.center.y);
-            }
-        }
-        m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
-        m.outline_radius_mm = sector_radii(outline, m, raster);
-    }
+    caps.reserve(static_cast<size_t>(count));
+    for (int l = 1; l <= count; ++l)
+        caps.push_back(measure_one(labels, height, raster, l, boxes.box[static_cast<size_t>(l)]));
     return caps;
 }
 
@@ -1240,16 +1274,8 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
         hook("flood");
     // Validation: specks, then shapes that are not domes. (The flood's
     // basins are connected by construction, and the foreground has no holes.)
-    const int min_px = std::max(1, static_cast<int>(std::lround(config.min_cap_area_mm2 / (mm_per_px * mm_per_px))));
-    double hi = 0;
-    cv::minMaxLoc(labels, nullptr, &hi);
-    std::vector<int> area(static_cast<size_t>(hi) + 1, 0);
-    for (int y = 0; y < labels.rows; ++y) {
-        const int* row = labels.ptr<int>(y);
-        for (int x = 0; x < labels.cols; ++x)
-            ++area[static_cast<size_t>(row[x])];
-    }
-    const int count = static_cast<int>(hi);
+    const int min_px = min_cap_px(raster, config);
+    const int count = max_label(labels);
     std::vector<CapMeasurement> caps = measure_caps(labels, pre.height, raster);
     std::vector<int> keep(static_cast<size_t>(count) + 1, 0);
     for (int l = 1; l <= count; ++l) {
@@ -1269,7 +1295,16 @@ cv::Mat segment_watershed(const Preprocessed& pre, const Raster& raster, double 
             ++out.rejected;
         }
     }
+    // A rejected instance becomes casing, so the caps beside it are measured
+    // again: their outline is free there now, not hidden.
+    cv::Mat1b rejected_px(labels.size(), uint8_t{0});
+    for (int y = 0; y < labels.rows; ++y)
+        for (int x = 0; x < labels.cols; ++x)
+            if (const int l = labels(y, x); l > 0 && keep[static_cast<size_t>(l)] == 0)
+                rejected_px(y, x) = 255;
     compact_labels(labels, keep);
+    out.labels = labels;
+    remeasure(out, {}, rejected_px, raster);
     if (hook)
         hook("validate");
     return labels;
@@ -1309,6 +1344,7 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
     }
     int next_label = static_cast<int>(seg.caps.size()) + 1;
     int splits = 0;
+    std::vector<int> changed;
     const LabelBoxes boxes = label_boxes(labels, static_cast<int>(seg.caps.size()));
     for (auto& [cur, prevs] : covered) {
         if (prevs.size() < 2)
@@ -1423,13 +1459,16 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
             for (int x = 0; x < box.width; ++x)
                 if (inside(x, y) && piece(y, x) > 1)
                     labels(box.y + y, box.x + x) = next_label + piece(y, x) - 2;
-        next_label += static_cast<int>(prevs.size()) - 1;
+        changed.push_back(cur);
+        for (size_t k = 1; k < prevs.size(); ++k)
+            changed.push_back(next_label++);
         ++splits;
     }
     if (splits == 0)
         return 0;
+    // No pixel became casing, so only the split instances' measurements change.
     seg.labels = labels;
-    seg.caps = measure_caps(labels, seg.height, raster);
+    remeasure(seg, changed, cv::Mat1b(), raster);
     seg.split_by_previous += splits;
     return splits;
 }
@@ -1460,6 +1499,8 @@ int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Ra
     constexpr float kAboveTopMm = 0.5f; // growth stays below the cap's own top (not up a neighbour's flank)
     int next_label = static_cast<int>(seg.caps.size()) + 1;
     int reclaimed = 0;
+    std::vector<int> added;
+    cv::Mat1b taken(labels.size(), uint8_t{0});
     for (int p = 1; p <= prev_count; ++p) {
         const auto pi = static_cast<size_t>(p);
         const int area = boxes.area[pi];
@@ -1506,13 +1547,17 @@ int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Ra
         if (m.empty() || m[0].height_mm - m[0].outline_height_mm < config.min_dome_mm ||
             m[0].feret_mm > config.max_elongation * m[0].visible_diameter_mm)
             continue;
-        labels(box).setTo(next_label++, piece);
+        labels(box).setTo(next_label, piece);
+        taken(box).setTo(255, piece);
+        added.push_back(next_label++);
         ++reclaimed;
     }
     if (reclaimed == 0)
         return 0;
+    // The new caps, and their neighbours, whose outlines now meet a cap
+    // where they met casing.
     seg.labels = labels;
-    seg.caps = measure_caps(labels, seg.height, raster);
+    remeasure(seg, added, taken, raster);
     seg.reclaimed += reclaimed;
     return reclaimed;
 }

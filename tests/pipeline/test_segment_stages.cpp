@@ -282,6 +282,22 @@ Segmentation segmentation_of(const cv::Mat1i& labels, const cv::Mat1f& height, c
     return s;
 }
 
+// Every cap's measurements are those of a fresh measure_caps() of the final
+// labels: a stage that measures only what it changed must agree.
+void require_measured_as_final(const Segmentation& s, const Raster& raster) {
+    const std::vector<CapMeasurement> fresh = measure_caps(s.labels, s.height, raster);
+    REQUIRE(fresh.size() == s.caps.size());
+    for (size_t i = 0; i < fresh.size(); ++i) {
+        INFO("label " << i + 1);
+        CHECK(s.caps[i].label == fresh[i].label);
+        CHECK(s.caps[i].area_px == fresh[i].area_px);
+        CHECK(s.caps[i].hidden_share == fresh[i].hidden_share);
+        CHECK(s.caps[i].diameter_mm == fresh[i].diameter_mm);
+        CHECK(s.caps[i].x_mm == fresh[i].x_mm);
+        CHECK(s.caps[i].outline_radius_mm == fresh[i].outline_radius_mm);
+    }
+}
+
 // A 36 mm cap and a 12 mm pin touching its side, lower than its flank.
 SyntheticBed pin_beside_cap() {
     SyntheticBed bed;
@@ -324,6 +340,7 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
         }
         const CapMeasurement& pin = s.caps[static_cast<size_t>(capwatch::testing::label_on(s.labels, truth, 2) - 1)];
         CHECK(pin.diameter_mm == Approx(12.0).margin(2.0));
+        require_measured_as_final(s, m.raster);
     }
     SECTION("no previous scan, or one instance per previous cap: nothing changes") {
         Segmentation s = segmentation_of(merged, height, m.raster);
@@ -392,6 +409,7 @@ TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no 
         CHECK(capwatch::testing::iou_of(s.labels, pin, truth, 2) > 0.85);
         CHECK(s.caps[1].diameter_mm == Approx(12.0).margin(2.0));
         CHECK(cv::countNonZero(cv::Mat1i(s.labels) == 1) == cv::countNonZero(big_only));
+        require_measured_as_final(s, m.raster);
     }
     SECTION("it grows back to its size, and not up its neighbour's flank") {
         // The pin pressed against the big cap's side; the last scan saw it
@@ -411,6 +429,21 @@ TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no 
         CHECK(cv::countNonZero(found) > cv::countNonZero(small_pin));
         CHECK(cv::countNonZero(found & cv::Mat1b(p_truth == 1)) == 0);
         CHECK(capwatch::testing::iou_of(s.labels, 1, p_truth, 2) > 0.85);
+        require_measured_as_final(s, p.raster);
+    }
+    SECTION("the cap it is pressed against is measured again: its outline meets the pin now") {
+        SyntheticBed pressed = bed;
+        pressed.domes[1].x_mm = 73;
+        const auto p = render_bed(pressed);
+        const cv::Mat1i p_truth = p.truth;
+        Segmentation s = segmentation_of(cv::Mat1i(p_truth == 1) / 255, p.height, p.raster);
+        s.foreground = p_truth > 0;
+        REQUIRE(s.caps.size() == 1);
+        CHECK(s.caps[0].hidden_share == 0.0);
+        CHECK(reclaim_previous(s, p_truth, p.raster, config) == 1);
+        REQUIRE(s.caps.size() == 2);
+        CHECK(s.caps[0].hidden_share > 0.0);
+        require_measured_as_final(s, p.raster);
     }
     SECTION("a picked pin leaves casing: nothing to re-claim") {
         SyntheticBed picked = bed;
@@ -452,4 +485,23 @@ TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no 
         CHECK(reclaim_previous(bare, truth, m.raster, config) == 0);
         CHECK(bare.caps.size() == 1);
     }
+}
+
+TEST_CASE("a cap beside a rejected instance is measured as the final labels show it", "[segment]") {
+    // A short level strip (a stick, 40 mm by 4 mm: too short for a rim)
+    // against a 30 mm cap: a basin of its own that is rejected (not a dome,
+    // too long) and becomes casing, so the cap's outline is free there, not
+    // hidden.
+    SyntheticBed bed;
+    bed.width_mm = 100;
+    bed.height_mm = 100;
+    bed.domes = {{50, 50, 30, 20, 8}};
+    bed.rims = {cv::Rect2d(65, 30, 4, 40)};
+    bed.rim_height_mm = 30.0;
+    const auto m = render_bed(bed);
+    const Segmentation s = segment(m.rgb, m.height, m.raster, SegmentConfig{});
+    REQUIRE(s.caps.size() == 1);
+    REQUIRE(s.rejected >= 1);
+    CHECK(s.caps[0].hidden_share == 0.0);
+    require_measured_as_final(s, m.raster);
 }

@@ -229,7 +229,7 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels, const cv::Mat1f&
 // scan is caps the flood could not tell apart this time (a pin beside a
 // cap whose union looks like one disc; two caps grown into each other's
 // shade). It is split by a marker watershed on the flood surface, from the
-// previous instances' pixels inside it, and every cap is measured again.
+// previous instances' pixels inside it, and its pieces are measured again.
 // `previous_labels`: the previous scan's labels on the same raster (CV_32S;
 // empty: nothing to do). Pieces under `min_cap_area_mm2` undo the split.
 // A piece from a previous cap that was not `established` (found in two
@@ -250,7 +250,8 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
 // is higher), kept only if it is a dome (`min_dome_mm`), round enough
 // (`max_elongation`) and at least `min_cap_area_mm2`. A harvested cap
 // leaves casing behind and is not re-claimed; a cap that an instance holds
-// in part is split_by_previous()'s. Every cap is measured again. Returns the
+// in part is split_by_previous()'s. The new caps are measured, and the caps
+// they touch again (their outline meets a cap there now). Returns the
 // number of instances added. Watershed segmentations only (it needs their
 // `foreground`); run it after split_by_previous().
 int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Raster& raster,

@@ -473,7 +473,10 @@ int main(int argc, char** argv) {
         cv::Size mosaic_size;
         // End to end as the daemon runs it, frames in memory: stitch,
         // segment, track, then the store (export images and the database
-        // transaction), into a scratch database.
+        // transaction), into a scratch database. Each scan follows the scan
+        // of 30 minutes before, as in a replay, so the temporal split and
+        // re-claim have the work they have in a replay (a tracker that had
+        // seen the same scan would give them none).
         namespace fs = std::filesystem;
         const fs::path e2e_dir = fs::temp_directory_path() / ("capwatch-bench-e2e-" + std::to_string(::getpid()));
         fs::create_directories(e2e_dir);
@@ -481,7 +484,6 @@ int main(int argc, char** argv) {
         int e2e_seq = 0;
         {
         storage::GrowthDb e2e_db = storage::GrowthDb::open(e2e_dir / "growth.db");
-        pipeline::Tracker e2e_tracker;
         const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment);
         pipeline::SegmentConfig paper_config = ours_config;
         paper_config.method = pipeline::SegmentMethod::RdGuideNet;
@@ -489,9 +491,20 @@ int main(int argc, char** argv) {
             cv::setNumThreads(0);
             app::SimulatedScan scan;
             render_ms.push_back(time_ms([&] { scan = sim.scan(k + 1, 30.0 + 4.0 * k, 0); }));
+            // The scan before (not timed), and the tracker that saw it.
+            pipeline::Tracker warm_tracker;
+            {
+                const app::SimulatedScan before = sim.scan(1000 + k, 30.0 + 4.0 * k - 0.5, 0);
+                cv::setNumThreads(1);
+                storage::ScanInfo info;
+                info.scan_id = storage::scan_id_of(++e2e_seq);
+                info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
+                app::process_scan(info, frames_of(before), camera, region, config, 0.0, &warm_tracker);
+            }
             cv::setNumThreads(1);
             const auto frames = frames_of(scan);
             for (int r = 0; r < (k == 0 ? runs : 1); ++r) {
+                pipeline::Tracker e2e_tracker = warm_tracker;
                 storage::ScanInfo info;
                 info.scan_id = storage::scan_id_of(++e2e_seq);
                 info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);

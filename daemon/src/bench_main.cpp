@@ -491,15 +491,22 @@ int main(int argc, char** argv) {
             cv::setNumThreads(0);
             app::SimulatedScan scan;
             render_ms.push_back(time_ms([&] { scan = sim.scan(k + 1, 30.0 + 4.0 * k, 0); }));
-            // The scan before (not timed), and the tracker that saw it.
-            pipeline::Tracker warm_tracker;
+            // The scan before (not timed), stored, and the tracker that saw
+            // it (its ids after the database's, as a restarted daemon's).
+            pipeline::Tracker warm_tracker(pipeline::TrackConfig{}, e2e_db.max_mushroom_id() + 1);
             {
                 const app::SimulatedScan before = sim.scan(1000 + k, 30.0 + 4.0 * k - 0.5, 0);
                 cv::setNumThreads(1);
+                const std::vector<pipeline::Frame> before_frames = frames_of(before);
                 storage::ScanInfo info;
                 info.scan_id = storage::scan_id_of(++e2e_seq);
                 info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
-                app::process_scan(info, frames_of(before), camera, region, config, 0.0, &warm_tracker);
+                for (size_t i = 0; i < before_frames.size(); ++i)
+                    info.frames.push_back(
+                        storage::frame_info(static_cast<int>(i), before_frames[i].rail_mm, info.started_at));
+                const app::ProcessedScan p =
+                    app::process_scan(info, before_frames, camera, region, config, 0.0, &warm_tracker);
+                app::store_processed_scan(e2e_db, info, p, config, e2e_dir / "exports");
             }
             cv::setNumThreads(1);
             const auto frames = frames_of(scan);

@@ -67,6 +67,12 @@ if(NOT CMAKE_CROSSCOMPILING)
   add_test(NAME "systemd: capwatchd.service verifies"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/verify-unit.sh
                    ${PROJECT_SOURCE_DIR}/systemd/capwatchd.service $<TARGET_FILE:capwatchd>)
+  # The bench runs through (its figures are make bench's, not a test's):
+  # two scans, so each follows a stored warm-up scan in one database.
+  add_test(NAME "bench: capwatch-bench runs through two scans of a scenario"
+           COMMAND sh -c "out=$(\"$1\" --runs 1 --scans 2 --scenario default) && printf '%s\\n' \"$out\" | grep -q 'one scan end to end'"
+                   sh $<TARGET_FILE:capwatch-bench>)
+  set_tests_properties("bench: capwatch-bench runs through two scans of a scenario" PROPERTIES TIMEOUT 300)
   add_test(NAME "package: cmake --install and the .deb"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/package.sh ${PROJECT_BINARY_DIR})
   # The web page in headless Chromium; skipped (77) where Debian's chromium,

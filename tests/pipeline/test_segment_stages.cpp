@@ -411,13 +411,14 @@ TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no 
         CHECK(cv::countNonZero(cv::Mat1i(s.labels) == 1) == cv::countNonZero(big_only));
         require_measured_as_final(s, m.raster);
     }
+    // The pin pressed against the big cap's side (their pixels touch).
+    SyntheticBed pressed = bed;
+    pressed.domes[1].x_mm = 73;
+    const auto p = render_bed(pressed);
+    const cv::Mat1i p_truth = p.truth;
+
     SECTION("it grows back to its size, and not up its neighbour's flank") {
-        // The pin pressed against the big cap's side; the last scan saw it
-        // smaller, and nothing is labelled now.
-        SyntheticBed pressed = bed;
-        pressed.domes[1].x_mm = 73;
-        const auto p = render_bed(pressed);
-        const cv::Mat1i p_truth = p.truth;
+        // The last scan saw the pin smaller, and nothing is labelled now.
         cv::Mat1b small_pin;
         cv::erode(cv::Mat1b(p_truth == 2), small_pin, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
         const cv::Mat1i previous = cv::Mat1i(small_pin) / 255;
@@ -432,10 +433,6 @@ TEST_CASE("re-claim: a cap the last scan saw, standing where it stood and in no 
         require_measured_as_final(s, p.raster);
     }
     SECTION("the cap it is pressed against is measured again: its outline meets the pin now") {
-        SyntheticBed pressed = bed;
-        pressed.domes[1].x_mm = 73;
-        const auto p = render_bed(pressed);
-        const cv::Mat1i p_truth = p.truth;
         Segmentation s = segmentation_of(cv::Mat1i(p_truth == 1) / 255, p.height, p.raster);
         s.foreground = p_truth > 0;
         REQUIRE(s.caps.size() == 1);

@@ -1,6 +1,7 @@
 # Wiring: config parsing, conversions between the libraries' value types,
 # and the command-line front end. The only place that knows every part.
 add_library(capwatch_app STATIC
+  src/allocator.cpp
   src/config.cpp
   src/convert.cpp
   src/commands.cpp

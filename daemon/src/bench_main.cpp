@@ -1,6 +1,7 @@
 // capwatch-bench: speed and accuracy figures, medians over repeated runs.
 // One warm-up, then timed runs; OpenCV is held to one thread so the figures
 // are "one core", as the targets are stated.
+#include "capwatch/daemon/allocator.h"
 #include "capwatch/daemon/commands.h"
 #include "capwatch/daemon/config.h"
 #include "capwatch/daemon/convert.h"
@@ -434,6 +435,7 @@ void bench_stereo(int runs) {
 }
 
 int main(int argc, char** argv) {
+    app::keep_scan_buffers();
     CLI::App cli{"capwatch benchmarks"};
     int runs = 9;
     int scans = 4;

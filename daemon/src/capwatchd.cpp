@@ -2,6 +2,7 @@
 // or by hand on the simulator:
 //
 //   capwatchd --config FILE [--once | --cycles N] [--check-config]
+#include "capwatch/daemon/allocator.h"
 #include "capwatch/daemon/config.h"
 #include "capwatch/daemon/http_api.h"
 #include "capwatch/daemon/notify.h"
@@ -79,6 +80,7 @@ void setup_logging(const std::string& level) {
 
 int main(int argc, char** argv) {
     using namespace capwatch;
+    app::keep_scan_buffers();
     CLI::App cli{"capwatchd: scans the mushroom bed on a schedule and keeps its growth database"};
     std::optional<std::filesystem::path> config_file;
     bool once = false, check_only = false;

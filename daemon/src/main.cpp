@@ -1,4 +1,5 @@
 // capwatch: the command-line front end for people, scripts and bring-up.
+#include "capwatch/daemon/allocator.h"
 #include "capwatch/daemon/commands.h"
 #include "capwatch/daemon/config.h"
 #include "capwatch/storage/errors.h"
@@ -11,6 +12,7 @@
 
 int main(int argc, char** argv) {
     using namespace capwatch;
+    app::keep_scan_buffers();
     CLI::App cli{"capwatch: watches a bed of button mushrooms grow"};
     cli.require_subcommand(1);
     // Options of the whole program (--config) may follow the subcommand;

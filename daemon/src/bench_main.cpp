@@ -484,6 +484,16 @@ int main(int argc, char** argv) {
         fs::create_directories(e2e_dir);
         std::vector<double> e2e_ms, e2e_store_ms, e2e_stitch_ms, e2e_segment_ms, e2e_track_ms;
         int e2e_seq = 0;
+        // The next scratch scan's record, 10 minutes after the last.
+        const auto next_e2e_info = [&](const std::vector<pipeline::Frame>& scan_frames) {
+            storage::ScanInfo info;
+            info.scan_id = storage::scan_id_of(++e2e_seq);
+            info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
+            for (size_t i = 0; i < scan_frames.size(); ++i)
+                info.frames.push_back(
+                    storage::frame_info(static_cast<int>(i), scan_frames[i].rail_mm, info.started_at));
+            return info;
+        };
         {
         storage::GrowthDb e2e_db = storage::GrowthDb::open(e2e_dir / "growth.db");
         const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment);
@@ -500,12 +510,7 @@ int main(int argc, char** argv) {
                 const app::SimulatedScan before = sim.scan(1000 + k, 30.0 + 4.0 * k - 0.5, 0);
                 cv::setNumThreads(1);
                 const std::vector<pipeline::Frame> before_frames = frames_of(before);
-                storage::ScanInfo info;
-                info.scan_id = storage::scan_id_of(++e2e_seq);
-                info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
-                for (size_t i = 0; i < before_frames.size(); ++i)
-                    info.frames.push_back(
-                        storage::frame_info(static_cast<int>(i), before_frames[i].rail_mm, info.started_at));
+                const storage::ScanInfo info = next_e2e_info(before_frames);
                 const app::ProcessedScan p =
                     app::process_scan(info, before_frames, camera, region, config, 0.0, &warm_tracker);
                 app::store_processed_scan(e2e_db, info, p, config, e2e_dir / "exports");
@@ -514,11 +519,7 @@ int main(int argc, char** argv) {
             const auto frames = frames_of(scan);
             for (int r = 0; r < (k == 0 ? runs : 1); ++r) {
                 pipeline::Tracker e2e_tracker = warm_tracker;
-                storage::ScanInfo info;
-                info.scan_id = storage::scan_id_of(++e2e_seq);
-                info.started_at = app::utc_text(1.7e9 + 600.0 * e2e_seq);
-                for (size_t i = 0; i < frames.size(); ++i)
-                    info.frames.push_back(storage::frame_info(static_cast<int>(i), frames[i].rail_mm, info.started_at));
+                const storage::ScanInfo info = next_e2e_info(frames);
                 double store_ms = 0;
                 e2e_ms.push_back(time_ms([&] {
                     const app::ProcessedScan p =

@@ -1,8 +1,15 @@
 # Pure image processing: OpenCV only. No files, devices, SQL or clocks.
 add_library(capwatch_pipeline STATIC
   src/geometry.cpp
-  src/stitch.cpp
-  src/segment.cpp
+  src/stitch/stitch.cpp
+  src/stitch/grid.cpp
+  src/stitch/match.cpp
+  src/segment/segment.cpp
+  src/segment/labels.cpp
+  src/segment/paper.cpp
+  src/segment/flood.cpp
+  src/segment/temporal.cpp
+  src/segment/measure.cpp
   src/overlay.cpp
   src/assignment.cpp
   src/track.cpp

@@ -1,0 +1,119 @@
+#pragma once
+// What the stitcher's files share: the orthographic grid frames are splatted
+// into, the per-frame height span, pair matching and the two compositions.
+// Not installed; include only from pipeline/src/stitch/.
+
+#include "capwatch/pipeline/stitch.h"
+
+#include <opencv2/core.hpp>
+
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <vector>
+
+namespace capwatch::pipeline::detail {
+
+inline constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
+
+void validate_frames(std::span<const Frame> frames, const PinholeCamera& camera);
+
+// A bed-aligned grid that frame pixels are splatted into.
+struct OrthoGrid {
+    Raster raster;
+    cv::Mat1f height;     // max height of the samples kept; NaN = none
+    cv::Mat1f value_sum;  // gray value sum of the samples kept (matching grids)
+    cv::Mat1f count;      // number of samples averaged into the cell
+    cv::Mat1b owner;      // frame index of the kept samples (mosaic grid); 255 = none
+
+    explicit OrthoGrid(const Raster& r)
+        : raster(r), height(r.height, r.width, kUnknown), value_sum(r.height, r.width, 0.0f),
+          count(r.height, r.width, 0.0f), owner(r.height, r.width, uint8_t{255}) {}
+};
+
+// Samples within this many mm of a cell's highest sample are averaged (depth
+// noise); a sample higher than that replaces them (it occludes them).
+inline constexpr float kSameSurfaceMm = 4.0f;
+
+// The frame rows and columns whose pixels can land in bed box [x0,x1]x[y0,y1]
+// for any surface height in [h_min, h_max].
+cv::Rect frame_window(const PinholeCamera& cam, cv::Point2d cam_pos, double x0, double x1, double y0,
+                      double y1, double h_min, double h_max);
+
+// The heights one frame's trusted depth spans (within the configured
+// plausible range), so its pixel windows need not allow for any plausible
+// height: at the full range a window is about a quarter larger than the
+// caps and casing a frame sees need.
+struct HeightSpan {
+    double lo_mm, hi_mm;
+};
+
+HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const PinholeCamera& cam, const StitchConfig& cfg);
+
+// How one frame is splatted into a grid.
+struct SplatParams {
+    const PinholeCamera* cam;
+    const StitchConfig* cfg;
+    cv::Point2d cam_pos;                                // where the frame was taken, bed mm
+    uint8_t frame_index = 0;
+    const std::vector<cv::Point2d>* all_cams = nullptr; // set: track the nadir-nearest owner of each cell
+    const cv::Mat1b* gray = nullptr;                    // the frame's gray image: cell values, edge guard
+    bool edge_guard = true;                             // drop fattened depth (see for_each_trusted_sample)
+};
+
+// Back-projects the trusted samples of `window` of one frame into `grid`.
+void splat(const Frame& frame, const cv::Rect& window, const SplatParams& p, OrthoGrid& grid);
+
+// Fills single-cell gaps left by the frame's pixel pitch being coarser than
+// the grid: a cell with no sample but at least 5 of 8 neighbours with one
+// lies on a surface some frame saw, and takes their mean.
+void fill_sampling_gaps(OrthoGrid& grid);
+
+// Fills unknown heights from known neighbours, lowest first (a priority
+// flood): holes beside caps are the casing the cap hid (occlusion) or
+// blurred (edge fattening), so the lower side of a hole fills it. A cell is
+// filled only within `reach` cells of a measured one. Farther than that (the
+// floor hidden behind a bin, the far side of a tall cap at the bed's edge)
+// no frame saw: it stays unknown. (The holes beside touching caps join into
+// one web across the bed, so the size of a hole cannot tell a hole from an
+// unseen region; the distance can.) Returns the mask of cells filled;
+// `source` gets, for each filled cell, the index of the measured cell its
+// height came from (-1 elsewhere): the colour of hidden cells.
+cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source);
+
+// The mean gray value of the cells of `rect` of a matching grid, 8-bit
+// (rounded as convertTo rounds), holes set to the mean of the whole grid
+// so they neither add nor remove correlation. One pass: each cell's mean is
+// divided out once, for the grid's mean and the image alike.
+cv::Mat1b grid_image(const OrthoGrid& grid, const cv::Rect& rect);
+
+// Matches pair (i, i+1) in the orthographic domain: the bed footprint of
+// frame i's bottom strip, back-projected with its own depth, is found in the
+// back-projection of frame i+1 around the rail-predicted position. Returns
+// the measured displacement c[i+1] - c[i] in bed mm.
+struct PairMatch {
+    cv::Point2d step_mm;
+    MatchResult match;
+};
+
+// The bottom strip of frame a found in frame b, as the paper does it, or
+// the top strip of frame b found in frame a: the one whose footprint lies
+// nearer the middle of the bed first (over the far half of the rail the
+// bottom strips look past the last bin), the other if that one fails.
+PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h_a, const Frame& b,
+                           const cv::Mat1b& gray_b, HeightSpan h_b, cv::Point2d cam_a, cv::Point2d cam_b,
+                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg);
+
+// The paper's match on the raw frames: frame a's bottom strip in frame b.
+PairMatch match_pair_frames(const cv::Mat1b& gray_a, const cv::Mat1b& gray_b, cv::Point2d cam_a,
+                            cv::Point2d cam_b, const PinholeCamera& cam, const StitchConfig& cfg);
+
+// The mosaic: frames splatted into a bed grid at their solved positions
+// (capwatch), or rows appended at the casing plane (the paper).
+Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv::Mat1b>& gray,
+                            const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
+                            const std::vector<cv::Point2d>& cams);
+Mosaic compose_row_append(std::span<const Frame> frames, const PinholeCamera& cam, const BedRegion& region,
+                          const std::vector<cv::Point2d>& cams);
+
+} // namespace capwatch::pipeline::detail

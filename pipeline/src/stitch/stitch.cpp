@@ -1,0 +1,317 @@
+// The stitch from frames to mosaic: checks, pair matches, the position
+// solve, and one of the two compositions.
+#include "internal.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <stdexcept>
+
+namespace capwatch::pipeline {
+
+namespace detail {
+
+void validate_frames(std::span<const Frame> frames, const PinholeCamera& camera) {
+    for (size_t i = 0; i < frames.size(); ++i) {
+        const Frame& f = frames[i];
+        if (f.rgb.type() != CV_8UC3 || f.depth.type() != CV_16UC1)
+            throw std::invalid_argument("stitch: frame " + std::to_string(i) +
+                                        " must be CV_8UC3 RGB and CV_16UC1 depth");
+        if (f.rgb.cols != camera.width || f.rgb.rows != camera.height || f.depth.size() != f.rgb.size())
+            throw std::invalid_argument("stitch: frame " + std::to_string(i) + " is " +
+                                        std::to_string(f.rgb.cols) + "x" + std::to_string(f.rgb.rows) +
+                                        ", camera is " + std::to_string(camera.width) + "x" +
+                                        std::to_string(camera.height));
+        if (i > 0 && !(f.rail_mm > frames[i - 1].rail_mm))
+            throw std::invalid_argument("stitch: frames must be in increasing rail order (frame " +
+                                        std::to_string(i) + ")");
+    }
+}
+
+Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv::Mat1b>& gray,
+                            const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
+                            const std::vector<cv::Point2d>& cams) {
+    Mosaic m;
+    m.raster = raster_for_region(region, cfg.mm_per_px);
+    const Raster& R = m.raster;
+    OrthoGrid grid(R);
+    const size_t n = frames.size();
+
+    for (size_t i = 0; i < n; ++i) {
+        // Each frame offers the bed rows within `average_reach_mm` of its
+        // centre (at least to its neighbours' centres): their heights
+        // average, and a hole in one frame's depth (an occlusion strip) is
+        // filled by another that saw the point.
+        const double reach = std::max(cfg.average_reach_mm,
+                                      n > 1 ? std::abs(cams[std::min(i + 1, n - 1)].y - cams[i == 0 ? 0 : i - 1].y) / 2 : 0.0);
+        const double y_end = R.y0_mm + R.height * R.mm_per_px_y;
+        const double lo = i == 0 ? R.y0_mm : std::max(R.y0_mm, cams[i].y - reach);
+        const double hi = i + 1 == n ? y_end : std::min(y_end, cams[i].y + reach);
+        const cv::Rect win = frame_window(cam, cams[i], R.x0_mm, R.x0_mm + R.width * R.mm_per_px_x, lo, hi,
+                                          cfg.min_height_mm, cfg.max_height_mm);
+        SplatParams p{&cam, &cfg, cams[i], static_cast<uint8_t>(i), &cams, &gray[i]};
+        splat(frames[i], win, p, grid);
+    }
+    fill_sampling_gaps(grid);
+    const int reach = static_cast<int>(std::floor(cfg.fill_reach_mm / R.mm_per_px_x));
+    cv::Mat1i source;
+    m.filled = fill_holes(grid.height, reach, source);
+
+    // Colour. A measured cell samples its owner (the nadir-nearest frame
+    // that saw it) where the surface point projects, bilinear. A cell whose
+    // height was filled or is unknown takes the nadir-nearest frame that
+    // sees the point unblocked (its depth there is not much nearer); where
+    // every frame's ray hits something first (the casing behind a tall cap,
+    // away from the rail), it takes the colour of the cell its height was
+    // filled from. Otherwise a ghost of the cap would be painted there.
+    m.rgb.create(R.height, R.width, CV_8UC3);
+    m.rgb.setTo(cv::Scalar::all(0));
+    m.height_mm = grid.height;
+    const float fx = static_cast<float>(cam.fx), fy = static_cast<float>(cam.fy);
+    const float cx = static_cast<float>(cam.cx), cy = static_cast<float>(cam.cy);
+    const float height_mm = static_cast<float>(cam.height_mm);
+    const float unit = static_cast<float>(cam.depth_unit_mm);
+    constexpr float kBlockedMm = 8.0f; // a frame's depth this much nearer: the ray is blocked
+    // Samples frame fi at the surface point above cell (r, c) at height h;
+    // false if the point projects outside the frame, or (when `check`) a
+    // nearer surface blocks the frame's view of it.
+    // (Per column and per row and frame, the bed offsets are computed once;
+    // the arithmetic per cell is as it was, so the colours are too.)
+    std::vector<double> col_x(static_cast<size_t>(R.width));
+    for (int c = 0; c < R.width; ++c)
+        col_x[static_cast<size_t>(c)] = R.x_of(c);
+    std::vector<float> row_dy(n); // fy * (bed y of the row - frame's y), for the row being coloured
+    auto sample = [&](size_t fi, int c, float h, bool check, cv::Vec3b& out) {
+        const float inv_z = 1.0f / (height_mm - h);
+        const float u = cx + fx * static_cast<float>(col_x[static_cast<size_t>(c)] - cams[fi].x) * inv_z;
+        const float v = cy + row_dy[fi] * inv_z;
+        if (!(u >= 0.0f && v >= 0.0f)) // then truncation is floor
+            return false;
+        const int u0 = static_cast<int>(u), v0 = static_cast<int>(v);
+        if (u0 + 1 >= cam.width || v0 + 1 >= cam.height)
+            return false;
+        if (check) {
+            const uint16_t d = frames[fi].depth.at<uint16_t>(static_cast<int>(v + 0.5f), static_cast<int>(u + 0.5f));
+            if (d && static_cast<float>(d) * unit < height_mm - h - kBlockedMm)
+                return false;
+        }
+        const float au = u - static_cast<float>(u0), av = v - static_cast<float>(v0);
+        const cv::Mat& img = frames[fi].rgb;
+        const uint8_t* p0 = img.ptr<uint8_t>(v0) + 3 * u0;
+        const uint8_t* p1 = p0 + img.step[0];
+        for (int ch = 0; ch < 3; ++ch) {
+            const float top = p0[ch] + au * (p0[ch + 3] - p0[ch]);
+            const float bot = p1[ch] + au * (p1[ch + 3] - p1[ch]);
+            out[ch] = static_cast<uint8_t>(top + av * (bot - top) + 0.5f);
+        }
+        return true;
+    };
+    int unknown = 0;
+    std::vector<std::pair<int, int>> hidden; // cells no frame sees unblocked
+    std::vector<size_t> by_nadir(n);
+    for (int r = 0; r < R.height; ++r) {
+        const double y = R.y_of(r);
+        for (size_t i = 0; i < n; ++i) {
+            by_nadir[i] = i;
+            row_dy[i] = fy * static_cast<float>(y - cams[i].y);
+        }
+        std::sort(by_nadir.begin(), by_nadir.end(),
+                  [&](size_t a, size_t b) { return std::abs(cams[a].y - y) < std::abs(cams[b].y - y); });
+        auto* out = m.rgb.ptr<cv::Vec3b>(r);
+        const float* hrow = grid.height.ptr<float>(r);
+        const uint8_t* orow = grid.owner.ptr<uint8_t>(r);
+        for (int c = 0; c < R.width; ++c) {
+            const float h = hrow[c];
+            if (!std::isnan(h) && orow[c] != 255 && !m.filled.at<uint8_t>(r, c)) {
+                sample(orow[c], c, h, false, out[c]);
+                continue;
+            }
+            unknown += std::isnan(h);
+            const float hh = std::isnan(h) ? 0.0f : h;
+            bool done = false;
+            for (size_t k = 0; k < std::min<size_t>(n, 4) && !done; ++k)
+                done = sample(by_nadir[k], c, hh, true, out[c]);
+            if (!done)
+                hidden.emplace_back(r, c);
+        }
+    }
+    for (const auto& [r, c] : hidden) {
+        const int from = source(r, c);
+        if (from >= 0)
+            m.rgb.at<cv::Vec3b>(r, c) = m.rgb.at<cv::Vec3b>(from / R.width, from % R.width);
+    }
+    const double cells = double(R.width) * double(R.height);
+    const double unknown_share = cells > 0 ? unknown / cells : 0.0;
+    if (unknown_share > 0.5)
+        m.warnings.push_back("no depth for " + std::to_string(static_cast<int>(unknown_share * 100)) +
+                             "% of the bed: heights there are unknown");
+    return m;
+}
+
+Mosaic compose_row_append(std::span<const Frame> frames, const PinholeCamera& cam, const BedRegion& region,
+                          const std::vector<cv::Point2d>& cams) {
+    // Frame pixel grid at the casing plane, frame 0's position as origin.
+    const double sx = cam.mm_per_px_x(), sy = cam.mm_per_px_y();
+    const size_t n = frames.size();
+    std::vector<int> off_x(n), off_y(n);
+    for (size_t i = 0; i < n; ++i) {
+        off_x[i] = static_cast<int>(std::lround((cams[i].x - cams[0].x) / sx));
+        off_y[i] = static_cast<int>(std::lround((cams[i].y - cams[0].y) / sy));
+    }
+    const int min_x = *std::min_element(off_x.begin(), off_x.end());
+    const int max_x = *std::max_element(off_x.begin(), off_x.end());
+    const int full_w = cam.width + (max_x - min_x);
+    const int full_h = cam.height + off_y.back();
+    cv::Mat rgb(full_h, full_w, CV_8UC3, cv::Scalar::all(0));
+    cv::Mat1f height(full_h, full_w, kUnknown);
+    int filled_to = 0; // mosaic rows below this are taken
+    for (size_t i = 0; i < n; ++i) {
+        // The paper appends each new frame's bottom rows below what is there.
+        const int first_row = std::max(0, filled_to - off_y[i]);
+        for (int v = first_row; v < cam.height; ++v) {
+            const int mr = v + off_y[i];
+            if (mr < 0 || mr >= full_h)
+                continue;
+            const auto* src = frames[i].rgb.ptr<cv::Vec3b>(v);
+            const auto* dsrc = frames[i].depth.ptr<uint16_t>(v);
+            auto* dst = rgb.ptr<cv::Vec3b>(mr);
+            float* hdst = height.ptr<float>(mr);
+            for (int u = 0; u < cam.width; ++u) {
+                const int mc = u + off_x[i] - min_x;
+                dst[mc] = src[u];
+                hdst[mc] = dsrc[u] ? static_cast<float>(cam.height_mm - dsrc[u] * cam.depth_unit_mm) : kUnknown;
+            }
+        }
+        filled_to = std::max(filled_to, cam.height + off_y[i]);
+    }
+    // Raster of the full mosaic: pixel (c, r) is at the casing-plane point of
+    // frame 0's pixel (c + min_x, r) seen from frame 0's position.
+    Raster full;
+    full.mm_per_px_x = sx;
+    full.mm_per_px_y = sy;
+    full.x0_mm = cams[0].x + (min_x - cam.cx - 0.5) * sx;
+    full.y0_mm = cams[0].y + (-cam.cy - 0.5) * sy;
+    const int c0 = std::clamp(static_cast<int>(std::floor(full.u_of(region.x_min_mm) + 0.5)), 0, full_w);
+    const int c1 = std::clamp(static_cast<int>(std::ceil(full.u_of(region.x_max_mm) + 0.5)), 0, full_w);
+    const int r0 = std::clamp(static_cast<int>(std::floor(full.v_of(region.y_min_mm) + 0.5)), 0, full_h);
+    const int r1 = std::clamp(static_cast<int>(std::ceil(full.v_of(region.y_max_mm) + 0.5)), 0, full_h);
+    Mosaic m;
+    m.method = StitchMethod::RowAppend;
+    const cv::Rect crop(c0, r0, std::max(0, c1 - c0), std::max(0, r1 - r0));
+    m.rgb = rgb(crop).clone();
+    m.height_mm = height(crop).clone();
+    m.raster = full;
+    m.raster.x0_mm = full.x0_mm + c0 * sx;
+    m.raster.y0_mm = full.y0_mm + r0 * sy;
+    m.raster.width = crop.width;
+    m.raster.height = crop.height;
+    return m;
+}
+
+} // namespace detail
+
+using namespace detail;
+
+Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
+              const StitchConfig& config) {
+    if (frames.empty())
+        throw std::invalid_argument("stitch: no frames");
+    if (frames.size() > 255)
+        throw std::invalid_argument("stitch: more than 255 frames");
+    validate_frames(frames, camera);
+
+    const size_t n = frames.size();
+    std::vector<cv::Point2d> reported(n);
+    for (size_t i = 0; i < n; ++i)
+        reported[i] = {0.0, frames[i].rail_mm};
+
+    // The orthographic method needs gray only where the bed region can
+    // appear (any plausible height, the edge guard's reach beside it), about
+    // half the frame; the paper's matches strips the frame's full width.
+    cv::Rect band(0, 0, camera.width, camera.height);
+    if (config.method == StitchMethod::Orthographic) {
+        const double z_near = camera.height_mm - config.max_height_mm;
+        const double reach_px = std::max(std::abs(region.x_min_mm), std::abs(region.x_max_mm)) * camera.fx / z_near;
+        const int margin = config.edge_guard_px + 12;
+        const int col0 = std::clamp(static_cast<int>(camera.cx - reach_px) - margin, 0, camera.width);
+        const int col1 = std::clamp(static_cast<int>(camera.cx + reach_px) + margin, col0, camera.width);
+        band = cv::Rect(col0, 0, col1 - col0, camera.height);
+    }
+    std::vector<cv::Mat1b> gray(n);
+    for (size_t i = 0; i < n; ++i) {
+        gray[i].create(camera.height, camera.width);
+        gray[i].setTo(0);
+        cv::Mat dst = gray[i](band);
+        cv::cvtColor(frames[i].rgb(band), dst, cv::COLOR_BGR2GRAY);
+    }
+
+    std::vector<HeightSpan> spans(n, HeightSpan{config.min_height_mm, config.max_height_mm});
+    if (config.method == StitchMethod::Orthographic)
+        for (size_t i = 0; i < n; ++i)
+            spans[i] = frame_heights(frames[i], band, camera, config);
+
+    std::vector<PairOffset> pairs(n - 1);
+    std::vector<double> step_x(n - 1), step_y(n - 1);
+    std::vector<uint8_t> use(n - 1);
+    std::vector<std::string> warnings;
+    for (size_t i = 0; i + 1 < n; ++i) {
+        const PairMatch pm = config.method == StitchMethod::Orthographic
+                                 ? match_pair_ortho(frames[i], gray[i], spans[i], frames[i + 1], gray[i + 1],
+                                                    spans[i + 1], reported[i], reported[i + 1], camera, region,
+                                                    config)
+                                 : match_pair_frames(gray[i], gray[i + 1], reported[i], reported[i + 1], camera,
+                                                     config);
+        PairOffset& po = pairs[i];
+        const cv::Point2d predicted = reported[i + 1] - reported[i];
+        po.predicted_px = {predicted.x * camera.fx / camera.height_mm, predicted.y * camera.fy / camera.height_mm};
+        po.score = pm.match.score;
+        po.fell_back = !pm.match.ok;
+        po.reason = pm.match.reason;
+        const cv::Point2d step = po.fell_back ? predicted : pm.step_mm;
+        po.offset_px = {step.x * camera.fx / camera.height_mm, step.y * camera.fy / camera.height_mm};
+        step_x[i] = step.x;
+        step_y[i] = step.y;
+        use[i] = !po.fell_back;
+        if (po.fell_back)
+            warnings.push_back("frames " + std::to_string(i) + "-" + std::to_string(i + 1) +
+                               ": using the rail's offset (" + po.reason + ")");
+    }
+
+    std::vector<double> rep_x(n), rep_y(n);
+    for (size_t i = 0; i < n; ++i) {
+        rep_x[i] = reported[i].x;
+        rep_y[i] = reported[i].y;
+    }
+    const auto xs = solve_positions(rep_x, step_x, use, config.rail_sigma_mm, config.match_sigma_mm);
+    const auto ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
+    std::vector<cv::Point2d> cams(n);
+    for (size_t i = 0; i < n; ++i)
+        cams[i] = {xs[i], ys[i]};
+
+    Mosaic m = config.method == StitchMethod::Orthographic
+                   ? compose_orthographic(frames, gray, camera, region, config, cams)
+                   : compose_row_append(frames, camera, region, cams);
+    m.pairs = std::move(pairs);
+    m.camera_mm = std::move(cams);
+    warnings.insert(warnings.end(), m.warnings.begin(), m.warnings.end());
+    m.warnings = std::move(warnings);
+    return m;
+}
+
+cv::Mat mosaic_depth_image(const Mosaic& mosaic, const PinholeCamera& camera) {
+    cv::Mat out(mosaic.height_mm.size(), CV_16UC1, cv::Scalar(0));
+    for (int r = 0; r < out.rows; ++r) {
+        const float* h = mosaic.height_mm.ptr<float>(r);
+        auto* d = out.ptr<uint16_t>(r);
+        for (int c = 0; c < out.cols; ++c)
+            if (!std::isnan(h[c]))
+                d[c] = cv::saturate_cast<uint16_t>((camera.height_mm - h[c]) / camera.depth_unit_mm);
+    }
+    return out;
+}
+
+} // namespace capwatch::pipeline

@@ -1,7 +1,7 @@
 // The capture half of a scan with the real GRBL driver over a pty against
 // the simulated GRBL, through each injected fault: it ends recovered, or
 // failed with the reason, the rail stopped and the lights off.
-#include "capwatch/daemon/capture.h"
+#include "capwatch/daemon/service/capture.h"
 
 #include "grbl_rig.h"
 

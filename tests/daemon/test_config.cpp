@@ -1,4 +1,4 @@
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/storage/errors.h"
 
 #include "temp_dir.h"

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/tools/evaluate.h"
 
 #include <catch2/catch.hpp>
 #include <opencv2/imgproc.hpp>

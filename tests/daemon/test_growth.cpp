@@ -1,5 +1,5 @@
-#include "capwatch/daemon/evaluate.h"
-#include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/tools/evaluate.h"
+#include "capwatch/daemon/common/growth.h"
 
 #include <catch2/catch.hpp>
 

@@ -1,7 +1,7 @@
 // The processing thread capwatchd hands each captured scan to: order, a
 // bounded queue that blocks only when full, lower priority, and no job lost
 // to an exception or to shutdown.
-#include "capwatch/daemon/ordered_worker.h"
+#include "capwatch/daemon/service/ordered_worker.h"
 
 #include <catch2/catch.hpp>
 

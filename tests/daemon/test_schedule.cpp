@@ -1,5 +1,5 @@
 // Scan slots: aligned to the wall clock, never a burst of catch-up scans.
-#include "capwatch/daemon/schedule.h"
+#include "capwatch/daemon/service/schedule.h"
 
 #include <catch2/catch.hpp>
 

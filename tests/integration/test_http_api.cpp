@@ -1,7 +1,7 @@
 // The HTTP API against a real growth database file and export folder, on a
 // free local port, through cpp-httplib's client: statuses, bodies, and
 // every kind of bad request.
-#include "capwatch/daemon/http_api.h"
+#include "capwatch/daemon/service/http_api.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 

@@ -1,11 +1,11 @@
 // Segmentation accuracy on the simulated bed, scored as `capwatch eval`
 // scores it, on seeds the code was not tuned on (tuning used seed 11). The
 // issue's targets are asserted as stated.
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/evaluate.h"
-#include "capwatch/daemon/process_scan.h"
-#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/tools/evaluate.h"
+#include "capwatch/daemon/common/process_scan.h"
+#include "capwatch/daemon/common/sim_scan.h"
 
 #include <catch2/catch.hpp>
 

@@ -2,10 +2,10 @@
 // on seeds the code was not tuned on. The targets are asserted where
 // they are met; where they are not, the bound asserted is what the code
 // reaches today and the README says so.
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/sim_scan.h"
-#include "capwatch/daemon/stitch_check.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/tools/stitch_check.h"
 
 #include <catch2/catch.hpp>
 

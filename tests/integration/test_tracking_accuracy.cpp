@@ -1,10 +1,10 @@
 // Tracking on the simulated bed across a picking session, scored as
 // `capwatch eval` scores it, on a seed the tracker was not tuned on.
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/evaluate.h"
-#include "capwatch/daemon/process_scan.h"
-#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/tools/evaluate.h"
+#include "capwatch/daemon/common/process_scan.h"
+#include "capwatch/daemon/common/sim_scan.h"
 
 #include <catch2/catch.hpp>
 

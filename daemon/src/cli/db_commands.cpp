@@ -1,14 +1,14 @@
 // capwatch replay, mushrooms, history, scans: the growth database from the
 // command line.
-#include "capwatch/daemon/commands.h"
+#include "capwatch/daemon/cli/commands.h"
 
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/growth.h"
-#include "capwatch/daemon/process_scan.h"
-#include "capwatch/daemon/scan_store.h"
-#include "capwatch/daemon/views.h"
-#include "capwatch/daemon/sim_scan.h"
-#include "capwatch/daemon/time_text.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/growth.h"
+#include "capwatch/daemon/common/process_scan.h"
+#include "capwatch/daemon/common/scan_store.h"
+#include "capwatch/daemon/common/views.h"
+#include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/common/time_text.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 #include "capwatch/storage/scan_export.h"

@@ -1,8 +1,8 @@
 // Bring-up commands: drive one device from the command line, with the
 // config the daemon will use, and say plainly what it did.
-#include "capwatch/daemon/commands.h"
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/hardware.h"
+#include "capwatch/daemon/cli/commands.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/hardware.h"
 #include "capwatch/storage/errors.h"
 
 #include <opencv2/imgcodecs.hpp>

@@ -1,7 +1,7 @@
 // capwatch: the command-line front end for people, scripts and bring-up.
-#include "capwatch/daemon/allocator.h"
-#include "capwatch/daemon/commands.h"
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/allocator.h"
+#include "capwatch/daemon/cli/commands.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/storage/errors.h"
 
 #include <CLI/CLI.hpp>

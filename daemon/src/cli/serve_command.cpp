@@ -1,7 +1,7 @@
 // capwatch serve: the daemon's API and web page over a database and export
 // folder, without the scan loop.
-#include "capwatch/daemon/commands.h"
-#include "capwatch/daemon/http_api.h"
+#include "capwatch/daemon/cli/commands.h"
+#include "capwatch/daemon/service/http_api.h"
 #include "capwatch/storage/growth_db.h"
 
 #include <spdlog/spdlog.h>

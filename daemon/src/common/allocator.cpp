@@ -1,4 +1,4 @@
-#include "capwatch/daemon/allocator.h"
+#include "capwatch/daemon/common/allocator.h"
 
 #if defined(__GLIBC__)
 #include <malloc.h>

@@ -1,6 +1,6 @@
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 
-#include "capwatch/daemon/http_api.h"
+#include "capwatch/daemon/service/http_api.h"
 #include "capwatch/storage/yaml_fields.h"
 
 namespace capwatch::app {

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/common/convert.h"
 
 namespace capwatch::app {
 

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/common/growth.h"
 
 #include <algorithm>
 #include <cstdio>

@@ -1,6 +1,6 @@
-#include "capwatch/daemon/hardware.h"
+#include "capwatch/daemon/common/hardware.h"
 
-#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/common/convert.h"
 #include "capwatch/sim/bed_model.h"
 #include "capwatch/sim/renderer.h"
 #include "capwatch/storage/capture_set.h"

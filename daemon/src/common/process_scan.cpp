@@ -1,7 +1,7 @@
-#include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/common/process_scan.h"
 
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/sim_scan.h"
 #include "capwatch/pipeline/overlay.h"
 
 #include <chrono>

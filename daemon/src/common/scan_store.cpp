@@ -1,7 +1,7 @@
-#include "capwatch/daemon/scan_store.h"
+#include "capwatch/daemon/common/scan_store.h"
 
-#include "capwatch/daemon/growth.h"
-#include "capwatch/daemon/time_text.h"
+#include "capwatch/daemon/common/growth.h"
+#include "capwatch/daemon/common/time_text.h"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>

@@ -1,6 +1,6 @@
-#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/common/sim_scan.h"
 
-#include "capwatch/daemon/convert.h"
+#include "capwatch/daemon/common/convert.h"
 #include "capwatch/sim/ground_truth.h"
 #include "capwatch/sim/noise.h"
 

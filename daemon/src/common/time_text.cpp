@@ -1,4 +1,4 @@
-#include "capwatch/daemon/time_text.h"
+#include "capwatch/daemon/common/time_text.h"
 
 #include <chrono>
 #include <cmath>

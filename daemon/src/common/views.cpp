@@ -1,4 +1,4 @@
-#include "capwatch/daemon/views.h"
+#include "capwatch/daemon/common/views.h"
 
 #include "capwatch/storage/scan_export.h"
 

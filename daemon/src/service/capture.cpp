@@ -1,4 +1,4 @@
-#include "capwatch/daemon/capture.h"
+#include "capwatch/daemon/service/capture.h"
 
 #include <chrono>
 #include <cstdio>

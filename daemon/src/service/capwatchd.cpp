@@ -2,13 +2,13 @@
 // or by hand on the simulator:
 //
 //   capwatchd --config FILE [--once | --cycles N] [--check-config]
-#include "capwatch/daemon/allocator.h"
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/http_api.h"
-#include "capwatch/daemon/notify.h"
-#include "capwatch/daemon/scan_daemon.h"
-#include "capwatch/daemon/schedule.h"
-#include "capwatch/daemon/time_text.h"
+#include "capwatch/daemon/common/allocator.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/service/http_api.h"
+#include "capwatch/daemon/service/notify.h"
+#include "capwatch/daemon/service/scan_daemon.h"
+#include "capwatch/daemon/service/schedule.h"
+#include "capwatch/daemon/common/time_text.h"
 
 #include <CLI/CLI.hpp>
 #include <spdlog/sinks/stdout_color_sinks.h>

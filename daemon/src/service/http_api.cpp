@@ -1,7 +1,7 @@
-#include "capwatch/daemon/http_api.h"
+#include "capwatch/daemon/service/http_api.h"
 
-#include "capwatch/daemon/growth.h"
-#include "capwatch/daemon/views.h"
+#include "capwatch/daemon/common/growth.h"
+#include "capwatch/daemon/common/views.h"
 #include "capwatch/storage/growth_db.h"
 
 #include <httplib.h>

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/notify.h"
+#include "capwatch/daemon/service/notify.h"
 
 #include <systemd/sd-daemon.h>
 

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/ordered_worker.h"
+#include "capwatch/daemon/service/ordered_worker.h"
 
 #include <spdlog/spdlog.h>
 

@@ -1,9 +1,9 @@
-#include "capwatch/daemon/scan_daemon.h"
+#include "capwatch/daemon/service/scan_daemon.h"
 
-#include "capwatch/daemon/convert.h"
-#include "capwatch/daemon/process_scan.h"
-#include "capwatch/daemon/scan_store.h"
-#include "capwatch/daemon/time_text.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/process_scan.h"
+#include "capwatch/daemon/common/scan_store.h"
+#include "capwatch/daemon/common/time_text.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/retention.h"
 

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/schedule.h"
+#include "capwatch/daemon/service/schedule.h"
 
 #include <cmath>
 

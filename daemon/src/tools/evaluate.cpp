@@ -1,4 +1,4 @@
-#include "capwatch/daemon/evaluate.h"
+#include "capwatch/daemon/tools/evaluate.h"
 
 #include "capwatch/pipeline/assignment.h"
 

@@ -1,4 +1,4 @@
-#include "capwatch/daemon/stitch_check.h"
+#include "capwatch/daemon/tools/stitch_check.h"
 
 #include "capwatch/sim/ground_truth.h"
 

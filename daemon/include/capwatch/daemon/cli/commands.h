@@ -2,7 +2,7 @@
 // The `capwatch` subcommands. Each returns the process exit code; errors in
 // input files throw storage::FormatError / IoError, caught in main().
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 
 #include <filesystem>
 #include <optional>

@@ -2,7 +2,7 @@
 // Conversions between the libraries' own value types. The libraries never
 // include each other; only the daemon knows them all.
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/drivers/camera.h"
 #include "capwatch/drivers/gpio.h"
 #include "capwatch/drivers/rail.h"

@@ -3,7 +3,7 @@
 // name -> factory tables, with what the simulated and replayed backends need
 // (the simulated bed and its clock, the capture set being replayed).
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/drivers/camera.h"
 #include "capwatch/drivers/gpio.h"
 #include "capwatch/drivers/rail.h"

@@ -2,7 +2,7 @@
 // One scan from frames in memory to a scan export: stitch, segment, measure.
 // Shared by `capwatch segment`, the bench and (later) replay and the daemon.
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/pipeline/segment.h"
 #include "capwatch/pipeline/stitch.h"
 #include "capwatch/pipeline/track.h"

@@ -2,8 +2,8 @@
 // A processed scan into the growth database and its export, the same way
 // for `capwatch replay` and for the daemon.
 
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/process_scan.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/process_scan.h"
 #include "capwatch/pipeline/track.h"
 #include "capwatch/storage/growth_db.h"
 

@@ -3,7 +3,7 @@
 // camera renders the bed from where the carriage really is (the rail's
 // imperfection included), and the ground truth of that instant.
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/sim/bed_model.h"
 #include "capwatch/sim/renderer.h"
 #include "capwatch/storage/capture_set.h"

@@ -2,7 +2,7 @@
 // The growth database as JSON and CSV: one rendering for `capwatch` on the
 // command line and for the HTTP API, so scripts see the same fields in both.
 
-#include "capwatch/daemon/growth.h"
+#include "capwatch/daemon/common/growth.h"
 #include "capwatch/storage/growth_db.h"
 
 #include <nlohmann/json.hpp>

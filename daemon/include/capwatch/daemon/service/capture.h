@@ -8,7 +8,7 @@
 // the device said. No exception escapes for a device that fails: that is an
 // expected event, recorded with the scan.
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 #include "capwatch/drivers/camera.h"
 #include "capwatch/drivers/gpio.h"
 #include "capwatch/drivers/rail.h"

@@ -16,7 +16,7 @@
 //   GET /api/v1/mushrooms/{id}/history[?format=csv]
 //   GET /api/v1/harvest                       the ready list, in rail order, bed mm
 
-#include "capwatch/daemon/config.h"
+#include "capwatch/daemon/common/config.h"
 
 #include <nlohmann/json.hpp>
 

@@ -8,11 +8,11 @@
 // after `reinit_after_failures` failures in a row the drivers are built and
 // initialised again.
 
-#include "capwatch/daemon/capture.h"
-#include "capwatch/daemon/config.h"
-#include "capwatch/daemon/hardware.h"
-#include "capwatch/daemon/notify.h"
-#include "capwatch/daemon/ordered_worker.h"
+#include "capwatch/daemon/service/capture.h"
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/hardware.h"
+#include "capwatch/daemon/service/notify.h"
+#include "capwatch/daemon/service/ordered_worker.h"
 #include "capwatch/pipeline/track.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"

@@ -2,7 +2,7 @@
 // Stitching accuracy against the simulator's truth: the figures of the
 // foundation issue (offsets, cap-top positions, surface heights).
 
-#include "capwatch/daemon/sim_scan.h"
+#include "capwatch/daemon/common/sim_scan.h"
 #include "capwatch/pipeline/stitch.h"
 
 #include <vector>

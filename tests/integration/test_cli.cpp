@@ -429,3 +429,19 @@ TEST_CASE("capwatch camera grab: a frame from the sim camera and from a replayed
     CHECK(none.exit_code == 1);
     CHECK_THAT(none.output, Contains("no recorded frame at rail 130"));
 }
+
+TEST_CASE("capwatch refuses an unknown command with status 2 and the known ones, --help or not", "[cli][bad-input]") {
+    TempDir dir("cli");
+    const fs::path log = dir / "log.txt";
+    for (const std::string args : {"nosuch", "nosuch --help", "--log-level warn nosuch", "--config nosuch.yaml harvst"}) {
+        const Result r = run_cli(args, log);
+        INFO(args << ": " << r.output);
+        CHECK(r.exit_code == 2);
+        CHECK_THAT(r.output, Contains("unknown command") && Contains("simulate") && Contains("harvest") &&
+                                 Contains("camera"));
+    }
+    // A known command after the program's own options still runs.
+    const Result ok = run_cli("--log-level warn scans --help", log);
+    CHECK(ok.exit_code == 0);
+    CHECK_THAT(ok.output, Contains("--last"));
+}

@@ -8,7 +8,9 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <string>
 
 int main(int argc, char** argv) {
     using namespace capwatch;
@@ -129,6 +131,27 @@ int main(int argc, char** argv) {
     camera->add_option("--out", cc.out, "folder for rgb.png, depth.png and frame.yaml")->required();
     camera->add_option("--rail-mm", cc.rail_mm, "rail position of the frame (sim, replay); default the first stop");
 
+    // The first word that is not an option (nor --config's or --log-level's
+    // value) names the subcommand. CLI11 would take an unknown one as an
+    // extra argument, and `capwatch nosuch --help` would print the help and
+    // exit 0: a script's typo would look like success.
+    for (int i = 1; i < argc; ++i) {
+        const std::string word = argv[i];
+        if (word == "--config" || word == "--log-level") {
+            ++i;
+            continue;
+        }
+        if (word.starts_with("-"))
+            continue;
+        const auto subcommands = cli.get_subcommands([](const CLI::App*) { return true; });
+        if (std::any_of(subcommands.begin(), subcommands.end(), [&](const CLI::App* sub) { return sub->check_name(word); }))
+            break;
+        std::string known;
+        for (const CLI::App* sub : subcommands)
+            known += (known.empty() ? "" : ", ") + sub->get_name();
+        std::fprintf(stderr, "capwatch: unknown command '%s'; the commands are: %s\n", word.c_str(), known.c_str());
+        return 2;
+    }
     CLI11_PARSE(cli, argc, argv);
     if (*rail && rc.action == "move" && rail->count("MM") == 0) {
         std::fprintf(stderr, "capwatch rail move: needs the target, e.g. capwatch rail move 120\n");

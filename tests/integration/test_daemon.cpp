@@ -471,6 +471,31 @@ TEST_CASE("capwatchd: a database held by another process mid-run delays a scan's
     CHECK(fs::is_regular_file(dir / "state" / "exports" / "000002" / "scan.json"));
 }
 
+TEST_CASE("capwatchd: a store that fails is logged as a store failure, with the frames it captured", "[cli][daemon][bad-input]") {
+    TempDir dir("capwatchd");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n");
+    NotifySocket sock(dir / "notify.sock");
+    Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", false);
+    REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
+    // The write lock held past all three of a store's 5 s waits: scan
+    // 000002 is captured and processed whole, and its store fails.
+    sqlite3* other = nullptr;
+    REQUIRE(sqlite3_open((dir / "state" / "growth.db").c_str(), &other) == SQLITE_OK);
+    REQUIRE(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(90);
+    while (std::chrono::steady_clock::now() < until && !Contains("scan 000002 failed").match(read_file(dir / "log.txt")))
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    sqlite3_exec(other, "ROLLBACK", nullptr, nullptr, nullptr);
+    sqlite3_close(other);
+    REQUIRE(d.wait(std::chrono::seconds(60)) == 0);
+    const std::string log = read_file(dir / "log.txt");
+    INFO(log);
+    // Not "0 frames, capture 0.0 s": the line is true to the stage that failed.
+    CHECK_THAT(log, Contains("scan 000002 failed in store: 17 frames captured in ") && Contains(" ms, track ") &&
+                        Contains("not stored: ") && Contains("locked by another process"));
+    CHECK_THAT(log, !Contains("0 frames, capture 0.0 s"));
+}
+
 TEST_CASE("capwatchd --check-config: valid, or the key and line named", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
     const fs::path good = dir / "good.yaml", bad = dir / "bad.yaml";

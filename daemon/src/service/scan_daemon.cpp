@@ -70,12 +70,25 @@ std::string SelfTestResult::summary() const {
 
 std::string ScanSummary::line() const {
     char buf[512];
-    std::snprintf(buf, sizeof buf,
-                  "scan %s %s: %zu frames, %zu caps, %zu events; capture %.1f s, stitch %.0f ms, segment %.0f ms, "
-                  "track %.0f ms, store %.0f ms%s%s",
-                  scan_id.c_str(), status.c_str(), frames, caps, events, capture_s, stitch_ms, segment_ms, track_ms,
-                  store_ms, reason.empty() ? "" : "; ", reason.c_str());
-    return buf;
+    if (failed_stage.empty()) {
+        std::snprintf(buf, sizeof buf,
+                      "scan %s %s: %zu frames, %zu caps, %zu events; capture %.1f s, stitch %.0f ms, segment %.0f ms, "
+                      "track %.0f ms, store %.0f ms%s%s",
+                      scan_id.c_str(), status.c_str(), frames, caps, events, capture_s, stitch_ms, segment_ms,
+                      track_ms, store_ms, reason.empty() ? "" : "; ", reason.c_str());
+        return buf;
+    }
+    // Failed after capture: what was captured, the stages that finished,
+    // and the one that failed with its reason.
+    const int n = std::snprintf(buf, sizeof buf, "scan %s failed in %s: %zu frames captured in %.1f s", scan_id.c_str(),
+                                failed_stage.c_str(), frames, capture_s);
+    std::string text(buf, static_cast<size_t>(std::max(0, n)));
+    if (failed_stage == "store") {
+        std::snprintf(buf, sizeof buf, ", stitch %.0f ms, segment %.0f ms, track %.0f ms, %zu caps", stitch_ms,
+                      segment_ms, track_ms, caps);
+        text += buf;
+    }
+    return text + "; " + reason;
 }
 
 ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool>& stop_requested, ScanDone on_done)
@@ -244,14 +257,17 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.queue_wait_s = m_worker.submit(
         [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
             ScanSummary sum;
-            const std::string scan_id = info.scan_id;
-            set_activity(&Activity::processing, "scan " + scan_id + ": stitch, segment, track");
+            sum.scan_id = info.scan_id;
+            sum.capture_s = cap.seconds;
+            sum.frames = cap.frames.size();
+            set_activity(&Activity::processing, "scan " + sum.scan_id + ": stitch, segment, track");
             try {
-                sum = process(config, std::move(info), std::move(cap), captured_at);
+                process(config, std::move(info), std::move(cap), captured_at, sum);
+                sum.failed_stage.clear();
             } catch (const std::exception& e) {
                 // Not stored (the database locked for 15 s, a full disk): the
                 // daemon goes on, and the tracker restarts from what is stored.
-                sum.scan_id = scan_id;
+                // `sum` keeps what the stages before the failure did.
                 sum.status = "failed";
                 sum.reason = std::string("not stored: ") + e.what();
                 try {
@@ -281,12 +297,8 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     return rep;
 }
 
-ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
-                                const std::string& captured_at) {
-    ScanSummary sum;
-    sum.scan_id = info.scan_id;
-    sum.capture_s = cap.seconds;
-    sum.frames = cap.frames.size();
+void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
+                         const std::string& captured_at, ScanSummary& sum) {
     std::vector<storage::FrameImages> images;
     for (const CapturedFrame& f : cap.frames)
         images.push_back({f.frame->bgr, f.frame->depth});
@@ -295,31 +307,36 @@ ScanSummary ScanDaemon::process(const Config& config, storage::ScanInfo info, Ca
     if (cap.status == "failed") {
         sum.status = "failed";
         sum.reason = cap.reason;
+        sum.failed_stage = "store"; // only if storing the failed scan's row fails
         with_lock_retries(info.scan_id, [&] { store_failed_scan(m_db, info, captured_at, cap.reason, config); });
+        sum.failed_stage.clear();
         // The frames a failed scan got are the ones worth looking at.
         keep_files(config, ci, info, images);
-        return sum;
+        return;
     }
     const std::vector<storage::FrameImages> raw = images; // shares the pixels
+    sum.failed_stage = "processing";
     const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
     const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
                                          &m_tracker);
+    const storage::ScanExport& e = p.exported;
+    sum.stitch_ms = e.timing("stitch");
+    sum.segment_ms = e.timing("segment");
+    sum.track_ms = e.timing("track");
+    sum.caps = e.mushrooms.size();
+    sum.failed_stage = "store";
     set_activity(&Activity::processing, "scan " + info.scan_id + ": store");
     const auto t_store = std::chrono::steady_clock::now();
     with_lock_retries(info.scan_id, [&] {
         sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
     });
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
+    sum.failed_stage.clear();
     sum.events = p.track.events.size();
-    const storage::ScanExport& e = p.exported;
-    sum.stitch_ms = e.timing("stitch");
-    sum.segment_ms = e.timing("segment");
-    sum.track_ms = e.timing("track");
     sum.status = cap.status == "partial" || !e.warnings.empty() ? "partial" : "ok";
     sum.reason = cap.reason;
     set_activity(&Activity::processing, "scan " + info.scan_id + ": raw frames and retention");
     keep_files(config, ci, info, raw);
-    return sum;
 }
 
 void ScanDaemon::keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,

@@ -54,6 +54,9 @@ struct CaptureReport {
 // A scan once processed and stored (or stored as failed).
 struct ScanSummary {
     std::string scan_id, status, reason;
+    // The stage a scan failed in after capture ("processing", "store"); empty
+    // when it did not fail there. The line then reports only the stages that ran.
+    std::string failed_stage;
     size_t frames = 0, caps = 0, events = 0;
     double capture_s = 0, stitch_ms = 0, segment_ms = 0, track_ms = 0, store_ms = 0;
     std::string line() const; // the one log line per scan
@@ -95,7 +98,8 @@ private:
     // rates read as on a rig; elsewhere, the wall clock.
     double bed_clock_s(double wall_s) const;
     // On the processing thread.
-    ScanSummary process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at);
+    void process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at,
+                 ScanSummary& sum);
     // Raw frames (when kept), then retention of the files beside the database.
     void keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
                     const std::vector<storage::FrameImages>& frames);

@@ -75,6 +75,10 @@ if(NOT CMAKE_CROSSCOMPILING)
   set_tests_properties("bench: capwatch-bench runs through two scans of a scenario" PROPERTIES TIMEOUT 300)
   add_test(NAME "package: cmake --install and the .deb"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/package.sh ${PROJECT_BINARY_DIR})
+  # The public SQL views, through the README's own sqlite3 and pandas examples.
+  add_test(NAME "sql: the README's queries on the public views agree with the CLI"
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/sql/readme_queries.py ${PROJECT_BINARY_DIR})
+  set_tests_properties("sql: the README's queries on the public views agree with the CLI" PROPERTIES TIMEOUT 300)
   # The web page in headless Chromium; skipped (77) where Debian's chromium,
   # chromium-driver or python3-selenium is missing (Ubuntu 22.04).
   add_test(NAME "web: page, overlay, cap click and growth chart in headless Chromium"

@@ -96,6 +96,40 @@ const char* const kMigrations[] = {
       version   TEXT NOT NULL
     );
     )sql",
+    // v5: the public SQL interface (storage/README.md): views in
+    // millimetres and ISO 8601 UTC times for sqlite3, pandas and Grafana.
+    // The tables behind them may change in later versions; a v1_ view keeps
+    // its columns and meaning, and an incompatible change adds v2_ beside it.
+    R"sql(
+    CREATE VIEW v1_scans AS
+      SELECT scan_id, started_at, finished_at, status, reason, frames, caps,
+             pipeline_version, export_dir
+      FROM scans;
+    CREATE VIEW v1_observations AS
+      SELECT o.mushroom_id, s.scan_id, s.started_at AS observed_at,
+             o.x_dmm / 10.0 AS x_mm, o.y_dmm / 10.0 AS y_mm,
+             o.diameter_dmm / 10.0 AS diameter_mm, o.feret_dmm / 10.0 AS feret_mm,
+             o.height_dmm / 10.0 AS height_mm, o.area_mm2 * 1.0 AS area_mm2,
+             o.flatness_milli / 1000.0 AS flatness
+      FROM observations o JOIN scans s ON s.seq = o.scan;
+    CREATE VIEW v1_mushrooms AS
+      SELECT m.id, m.state, m.state = 'ready' AS ready,
+             f.scan_id AS first_scan_id, f.started_at AS first_seen_at,
+             l.scan_id AS last_scan_id, l.started_at AS last_seen_at,
+             (SELECT count(*) FROM observations c WHERE c.mushroom_id = m.id) AS observations,
+             o.x_dmm / 10.0 AS x_mm, o.y_dmm / 10.0 AS y_mm,
+             o.diameter_dmm / 10.0 AS diameter_mm, o.height_dmm / 10.0 AS height_mm,
+             o.area_mm2 * 1.0 AS area_mm2, o.flatness_milli / 1000.0 AS flatness
+      FROM mushrooms m
+      JOIN scans f ON f.seq = m.first_scan
+      JOIN scans l ON l.seq = m.last_scan
+      LEFT JOIN observations o ON o.mushroom_id = m.id AND o.scan = m.last_scan;
+    CREATE VIEW v1_events AS
+      SELECT e.id, e.mushroom_id, e.kind, s.scan_id, s.started_at AS at
+      FROM events e JOIN scans s ON s.seq = e.scan;
+    CREATE VIEW v1_gaps AS
+      SELECT slot_at, reason FROM gaps;
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 

@@ -43,7 +43,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 4;
+inline constexpr int kGrowthDbVersion = 5;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set

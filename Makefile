@@ -1,7 +1,7 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
 #   make demo    simulate a few scans, stitch, segment, score and track them; run capwatchd on the simulator
-#                for 24 sped-up cycles, then the harvest list and one history (SERVE=1: keep it running)
+#                for 15 sped-up cycles, then the harvest list and one history (SERVE=1: keep it running)
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -12,7 +12,7 @@ CROSS     ?= build-aarch64
 SYSROOT   ?= $(CURDIR)/build/sysroot-arm64
 JOBS      ?= $(shell nproc)
 DEMO      ?= $(CURDIR)/demo
-DEMO_CYCLES ?= 24
+DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
 
@@ -45,8 +45,9 @@ demo: build
 	@$(BUILD)/capwatch replay $(DEMO)/capture --db $(DEMO)/growth.db --export $(DEMO)/tracked
 	@$(BUILD)/capwatch mushrooms --db $(DEMO)/growth.db --state ready | head -6
 	@echo
-	@echo "== running the daemon, capwatchd, on the simulated rig: $(DEMO_CYCLES) scans, one per 6 s slot (10 bed minutes each)"
-	@$(BUILD)/capwatchd --config config/demo.yaml --cycles $(DEMO_CYCLES)
+	@sed 's|^  state_dir: .*|  state_dir: $(DEMO)/state|' config/demo.yaml > $(DEMO)/capwatchd.yaml
+	@echo "== running the daemon, capwatchd, on the simulated rig: $(DEMO_CYCLES) scans, one per 12 s slot (10 bed minutes each)"
+	@$(BUILD)/capwatchd --config $(DEMO)/capwatchd.yaml --cycles $(DEMO_CYCLES)
 	@$(BUILD)/capwatch scans --db $(DEMO)/state/growth.db --last 5
 	@echo
 	@echo "== the harvest list, in the order along the rail"
@@ -66,7 +67,7 @@ demo: build
 ifeq ($(SERVE),1)
 	@echo
 	@echo "== capwatchd keeps scanning; open http://127.0.0.1:8080/ (Ctrl-C stops it)"
-	@$(BUILD)/capwatchd --config config/demo.yaml
+	@$(BUILD)/capwatchd --config $(DEMO)/capwatchd.yaml
 else
 	@echo "   make demo SERVE=1                           keeps capwatchd running: the web page on http://127.0.0.1:8080/"
 	@echo "   build/capwatch serve --db $(DEMO)/state/growth.db --export $(DEMO)/state/exports   the page without scanning"

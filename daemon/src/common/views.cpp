@@ -1,8 +1,11 @@
 #include "capwatch/daemon/common/views.h"
 
+#include "capwatch/daemon/common/time_text.h"
+
 #include "capwatch/storage/scan_export.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 
 namespace capwatch::app {
@@ -18,7 +21,8 @@ Json mushroom_json(const storage::MushroomRow& m, const GrowthFigures& g) {
             {"y_mm", m.y_mm},
             {"growth_mm_per_h", g.rate_mm_per_h},
             {"ready", g.ready},
-            {"reason", g.reason}};
+            {"reason", g.reason},
+            {"hours_to_ready", g.hours_to_target >= 0 ? Json(g.hours_to_target) : Json()}};
 }
 
 Json observation_json(const storage::ObservationRow& o) {
@@ -39,6 +43,47 @@ Json history_json(int id, const std::vector<storage::ObservationRow>& rows) {
             {"ready", g.ready},
             {"reason", g.reason},
             {"observations", list}};
+}
+
+Json bed_summary_json(const storage::GrowthDb& db, const ReadinessRule& rule, double bin_mm) {
+    const std::vector<storage::MushroomRow> growing = db.mushrooms(std::string("growing"));
+    const std::vector<storage::MushroomRow> ready = db.mushrooms(std::string("ready"));
+    long within_12h = 0, within_24h = 0;
+    std::vector<double> diameters;
+    for (const auto& m : growing) {
+        const double h = growth_of(db, m.id, rule).hours_to_target;
+        within_12h += h >= 0 && h <= 12.0;
+        within_24h += h >= 0 && h <= 24.0;
+        diameters.push_back(m.diameter_mm);
+    }
+    for (const auto& m : ready)
+        diameters.push_back(m.diameter_mm);
+    // "Today" is the day before the last scan, so a replayed or simulated
+    // bed reads as a live one.
+    const auto last = db.scans(1);
+    const double last_s = last.empty() ? 0.0 : parse_utc(last.back().started_at).value_or(0.0);
+    long harvested_today = 0;
+    for (const auto& m : db.mushrooms(std::string("harvested")))
+        harvested_today += m.last_seen_s > last_s - 24 * 3600.0;
+    Json bins = Json::array();
+    if (!diameters.empty()) {
+        const double top = *std::max_element(diameters.begin(), diameters.end());
+        const int n = static_cast<int>(std::floor(std::max(top, rule.target_diameter_mm) / bin_mm)) + 1;
+        std::vector<long> count(static_cast<size_t>(n), 0);
+        for (const double d : diameters)
+            ++count[static_cast<size_t>(std::clamp(static_cast<int>(std::floor(d / bin_mm)), 0, n - 1))];
+        for (int k = 0; k < n; ++k)
+            bins.push_back({{"from_mm", k * bin_mm}, {"to_mm", (k + 1) * bin_mm}, {"caps", count[static_cast<size_t>(k)]}});
+    }
+    return {{"last_scan", last.empty() ? Json() : Json(last.back().scan_id)},
+            {"caps_on_bed", growing.size() + ready.size()},
+            {"ready_now", ready.size()},
+            {"ready_within_12h", within_12h},
+            {"ready_within_24h", within_24h},
+            {"harvested_today", harvested_today},
+            {"lost", db.mushrooms(std::string("lost")).size()},
+            {"target_diameter_mm", rule.target_diameter_mm},
+            {"diameter_histogram", bins}};
 }
 
 Json scan_json(const storage::ScanRow& s) {

@@ -272,6 +272,19 @@ struct ApiServer::Impl {
                        }
                    }));
 
+        server.Get("/api/v1/summary", guarded([this](const httplib::Request&, httplib::Response& res) {
+                       send_json(res, bed_summary_json(db()));
+                   }));
+
+        server.Get("/api/v1/gaps", guarded([this](const httplib::Request& req, httplib::Response& res) {
+                       const int limit = req.has_param("limit") ? parse_int(req.get_param_value("limit"), "limit", 1, 1000) : 50;
+                       const auto rows = db().gaps(limit); // newest last
+                       Json list = Json::array();
+                       for (auto it = rows.rbegin(); it != rows.rend(); ++it)
+                           list.push_back({{"slot_at", it->slot_at}, {"reason", it->reason}});
+                       send_json(res, list);
+                   }));
+
         server.Get("/api/v1/harvest", guarded([this](const httplib::Request&, httplib::Response& res) {
                        const storage::GrowthDb d = db();
                        send_json(res, harvest_json(harvest_order(d.mushrooms(std::string("ready")))));

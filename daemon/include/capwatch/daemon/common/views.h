@@ -19,6 +19,12 @@ Json observation_json(const storage::ObservationRow& o);
 Json history_json(int id, const std::vector<storage::ObservationRow>& rows);
 Json scan_json(const storage::ScanRow& s);
 
+// The bed at a glance, for the web page's summary and size histogram: caps
+// on the bed, ready now, ready within 12 and 24 h at their growth rates,
+// harvested within the day before the last scan, lost, and the diameters of
+// the caps on the bed in `bin_mm` bins against the picking size.
+Json bed_summary_json(const storage::GrowthDb& db, const ReadinessRule& rule = {}, double bin_mm = 5.0);
+
 inline constexpr const char* kMushroomCsvHeader =
     "id,state,first_seen,last_seen,diameter_mm,height_mm,x_mm,y_mm,growth_mm_per_h,ready,reason";
 std::string mushroom_csv(const storage::MushroomRow& m, const GrowthFigures& g);

@@ -27,6 +27,9 @@ import tempfile
 import time
 import urllib.request
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support"))
+from script_checks import check, fail  # noqa: E402
+
 SKIP = 77
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -47,16 +50,6 @@ except ImportError:
 # second, with the ZED's field of view.
 with open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "support", "small_camera.yaml")) as f:
     SMALL_CAMERA = f.read() + "api:\n  requests_per_s: 1000.0   # the test asks for every cap's history\n"
-
-
-def fail(message):
-    print("FAIL: " + message)
-    sys.exit(1)
-
-
-def check(condition, message):
-    if not condition:
-        fail(message)
 
 
 class Served:

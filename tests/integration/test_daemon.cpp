@@ -199,6 +199,29 @@ size_t count_containing(const std::vector<std::string>& messages, const std::str
 
 } // namespace
 
+// Another connection's write lock on the growth database, as a person's
+// sqlite3 shell takes it, held until release() or the end of the scope.
+class WriteLock {
+public:
+    explicit WriteLock(const fs::path& db) {
+        REQUIRE(sqlite3_open(db.c_str(), &m_db) == SQLITE_OK);
+        REQUIRE(sqlite3_exec(m_db, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    }
+    WriteLock(const WriteLock&) = delete;
+    WriteLock& operator=(const WriteLock&) = delete;
+    ~WriteLock() { release(); }
+    void release() {
+        if (!m_db)
+            return;
+        sqlite3_exec(m_db, "ROLLBACK", nullptr, nullptr, nullptr);
+        sqlite3_close(m_db);
+        m_db = nullptr;
+    }
+
+private:
+    sqlite3* m_db = nullptr;
+};
+
 TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per scan", "[cli][daemon]") {
     TempDir dir("capwatchd");
     const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n");
@@ -445,12 +468,9 @@ TEST_CASE("capwatchd: a database held by another process mid-run delays a scan's
     REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
     // A person's sqlite3 shell takes the write lock for 10 s: longer than
     // one 5 s busy timeout, shorter than the three a store gets.
-    sqlite3* other = nullptr;
-    REQUIRE(sqlite3_open((dir / "state" / "growth.db").c_str(), &other) == SQLITE_OK);
-    REQUIRE(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    WriteLock other(dir / "state" / "growth.db");
     std::this_thread::sleep_for(std::chrono::seconds(10));
-    sqlite3_exec(other, "ROLLBACK", nullptr, nullptr, nullptr);
-    sqlite3_close(other);
+    other.release();
     const int rc = d.wait(std::chrono::seconds(60));
     const std::string log = read_file(dir / "log.txt");
     INFO(log);
@@ -479,14 +499,11 @@ TEST_CASE("capwatchd: a store that fails is logged as a store failure, with the 
     REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
     // The write lock held past all three of a store's 5 s waits: scan
     // 000002 is captured and processed whole, and its store fails.
-    sqlite3* other = nullptr;
-    REQUIRE(sqlite3_open((dir / "state" / "growth.db").c_str(), &other) == SQLITE_OK);
-    REQUIRE(sqlite3_exec(other, "BEGIN EXCLUSIVE", nullptr, nullptr, nullptr) == SQLITE_OK);
+    WriteLock other(dir / "state" / "growth.db");
     const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(90);
     while (std::chrono::steady_clock::now() < until && !Contains("scan 000002 failed").match(read_file(dir / "log.txt")))
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
-    sqlite3_exec(other, "ROLLBACK", nullptr, nullptr, nullptr);
-    sqlite3_close(other);
+    other.release();
     REQUIRE(d.wait(std::chrono::seconds(60)) == 0);
     const std::string log = read_file(dir / "log.txt");
     INFO(log);

@@ -44,6 +44,9 @@ pkg_check_modules(gpiod REQUIRED IMPORTED_TARGET libgpiod<2)
 pkg_check_modules(libusb REQUIRED IMPORTED_TARGET libusb-1.0)
 pkg_check_modules(libsystemd REQUIRED IMPORTED_TARGET libsystemd)
 pkg_check_modules(httplib REQUIRED IMPORTED_TARGET cpp-httplib)
+# MQTT out of every room (libmosquitto 2.0) and the farm's PostgreSQL (libpq).
+pkg_check_modules(mosquitto REQUIRED IMPORTED_TARGET libmosquitto)
+pkg_check_modules(libpq REQUIRED IMPORTED_TARGET libpq)
 
 # yaml-cpp 0.7 exports the target `yaml-cpp` without a namespace and without
 # include directories on some distributions; normalise it once here.
@@ -80,12 +83,12 @@ endif()
 # `apt install ./capwatch_*.deb`.
 include(GNUInstallDirs)
 install(TARGETS capwatch capwatchd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(FILES systemd/capwatchd.service DESTINATION lib/systemd/system)
+install(FILES systemd/capwatchd.service systemd/capwatch-farm.service DESTINATION lib/systemd/system)
 install(FILES systemd/99-capwatch.rules DESTINATION lib/udev/rules.d)
 install(FILES systemd/capwatch.sysusers DESTINATION lib/sysusers.d RENAME capwatch.conf)
 install(FILES systemd/capwatch.tmpfiles DESTINATION lib/tmpfiles.d RENAME capwatch.conf)
 # /etc whatever the prefix: the unit reads /etc/capwatch/capwatch.yaml.
-install(FILES config/capwatch.yaml DESTINATION /etc/capwatch)
+install(FILES config/capwatch.yaml config/farm.yaml DESTINATION /etc/capwatch)
 install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
 
 set(CPACK_GENERATOR DEB)
@@ -108,6 +111,6 @@ if(NOT CMAKE_CROSSCOMPILING)
 else()
   # Debian 12 arm64, what the cross build's sysroot holds (JetPack's Ubuntu
   # 22.04 names its OpenCV and spdlog packages differently: build there).
-  set(CPACK_DEBIAN_PACKAGE_DEPENDS "libc6 (>= 2.35), libstdc++6 (>= 11), libgcc-s1, libfmt9, libspdlog1.10-fmt9, libopencv-calib3d406, libopencv-videoio406, libopencv-imgcodecs406, libopencv-imgproc406, libopencv-core406, libyaml-cpp0.7, libsqlite3-0, libgpiod2, libusb-1.0-0, libsystemd0")
+  set(CPACK_DEBIAN_PACKAGE_DEPENDS "libc6 (>= 2.35), libstdc++6 (>= 11), libgcc-s1, libfmt9, libspdlog1.10-fmt9, libopencv-calib3d406, libopencv-videoio406, libopencv-imgcodecs406, libopencv-imgproc406, libopencv-core406, libyaml-cpp0.7, libsqlite3-0, libgpiod2, libusb-1.0-0, libsystemd0, libmosquitto1, libpq5")
 endif()
 include(CPack)

@@ -1,7 +1,8 @@
 # capwatch: the README's commands. Each installs what is missing first.
 #
 #   make demo    simulate a few scans, stitch, segment, score and track them; run capwatchd on the simulator
-#                for 15 sped-up cycles, then the harvest list and one history (SERVE=1: keep it running)
+#                for 15 sped-up cycles as one room of a farm (its own broker and PostgreSQL, capwatch farm
+#                printing the plan), then the harvest list and one history (SERVE=1: keep it running)
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
@@ -46,8 +47,8 @@ demo: build
 	@$(BUILD)/capwatch mushrooms --db $(DEMO)/growth.db --state ready | head -6
 	@echo
 	@sed 's|^  state_dir: .*|  state_dir: $(DEMO)/state|' config/demo.yaml > $(DEMO)/capwatchd.yaml
-	@echo "== running the daemon, capwatchd, on the simulated rig: $(DEMO_CYCLES) scans, one per 12 s slot (10 bed minutes each)"
-	@$(BUILD)/capwatchd --config $(DEMO)/capwatchd.yaml --cycles $(DEMO_CYCLES)
+	@daemon/demo/farm-demo.sh $(BUILD) $(DEMO) $(DEMO_CYCLES)
+	@echo
 	@$(BUILD)/capwatch scans --db $(DEMO)/state/growth.db --last 5
 	@echo
 	@echo "== the harvest list, in the order along the rail"

@@ -117,3 +117,21 @@ api:
   port: 8080
   token: ""                    # "Authorization: Bearer <token>"; required off loopback
   requests_per_s: 20.0
+
+# MQTT out of this room (daemon/README.md, "MQTT"): status, each scan, the
+# harvest list and events, and Home Assistant discovery. Off until a room
+# name and a broker are set.
+mqtt:
+  enabled: false
+  room: room-1                 # this room in topics: capwatch/room-1/...
+  host: broker.farm.lan        # off this machine: TLS (ca_file) or allow_plaintext: true
+  port: 8883
+  ca_file: /etc/capwatch/farm-ca.pem
+  cert_file: ""                # a client certificate, if the broker asks for one
+  key_file: ""
+  username: ""
+  password_file: ""            # the password alone in a file the capwatch user reads
+  keepalive_s: 30
+  ack_timeout_s: 20            # a message unacknowledged this long: the connection is stalled
+  outbox_max_mb: 50            # unsent messages kept while the broker is away (oldest scan summaries go first)
+  discovery: true              # Home Assistant MQTT discovery

@@ -14,6 +14,9 @@ add_library(capwatch_app STATIC
   src/common/sim_scan.cpp
   src/common/time_text.cpp
   src/common/views.cpp
+  src/mqtt/client.cpp
+  src/mqtt/messages.cpp
+  src/mqtt/publisher.cpp
   src/service/capture.cpp
   src/service/schedule.cpp
   src/service/notify.cpp
@@ -24,6 +27,8 @@ add_library(capwatch_app STATIC
   src/cli/db_commands.cpp
   src/cli/hw_commands.cpp
   src/cli/serve_command.cpp
+  src/cli/farm_command.cpp
+  src/farm/ingest.cpp
   src/tools/evaluate.cpp
   src/tools/stitch_check.cpp
 )
@@ -34,6 +39,7 @@ target_compile_definitions(capwatch_app PRIVATE
 target_link_libraries(capwatch_app
   PUBLIC capwatch::pipeline capwatch::storage capwatch::drivers spdlog::spdlog
          nlohmann_json::nlohmann_json Threads::Threads PkgConfig::libsystemd PkgConfig::httplib
+         PkgConfig::mosquitto
   PRIVATE capwatch_warnings)
 
 # config/sim.yaml is the embedded default, so `capwatch` runs from any

@@ -6,10 +6,12 @@ add_library(capwatch_storage STATIC
   src/image_files.cpp
   src/scan_export.cpp
   src/growth_db.cpp
+  src/growth_db_outbox.cpp
+  src/farm_db.cpp
   src/retention.cpp
 )
 target_include_directories(capwatch_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(capwatch_storage
   PUBLIC capwatch::opencv capwatch::yaml
-  PRIVATE nlohmann_json::nlohmann_json SQLite::SQLite3 capwatch_warnings)
+  PRIVATE nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::libpq capwatch_warnings)
 add_library(capwatch::storage ALIAS capwatch_storage)

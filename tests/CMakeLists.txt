@@ -39,7 +39,7 @@ endfunction()
 
 capwatch_add_test(test_storage
   SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp storage/test_scan_export.cpp
-          storage/test_growth_db.cpp storage/test_retention.cpp
+          storage/test_growth_db.cpp storage/test_outbox.cpp storage/test_retention.cpp
   LIBS capwatch::storage nlohmann_json::nlohmann_json SQLite::SQLite3)
 capwatch_add_test(test_pipeline
   SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
@@ -53,6 +53,7 @@ capwatch_add_test(test_drivers
 capwatch_add_test(test_daemon
   SOURCES daemon/test_config.cpp daemon/test_time_text.cpp daemon/test_evaluate.cpp daemon/test_growth.cpp
           daemon/test_capture.cpp daemon/test_schedule.cpp daemon/test_ordered_worker.cpp
+          daemon/test_mqtt_messages.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
@@ -61,12 +62,33 @@ capwatch_add_test(test_integration
   LIBS capwatch_app SQLite::SQLite3)
 add_dependencies(test_integration capwatch capwatchd)
 
+# MQTT against a real Mosquitto that each test starts on a loopback port, and
+# the farm's store in a throwaway PostgreSQL cluster. Both need the broker or
+# the database server on the build machine, so the emulated cross-test run
+# leaves them out (what they test is not architecture-specific).
+if(NOT CMAKE_CROSSCOMPILING)
+  capwatch_add_test(test_mqtt SOURCES mqtt/test_mqtt_link.cpp mqtt/test_daemon_mqtt.cpp LIBS capwatch_app)
+  add_dependencies(test_mqtt capwatchd)
+  # One ctest entry: pg_virtualenv makes the cluster once (seconds) for all
+  # the [postgres] cases.
+  add_executable(test_farm mqtt/test_farm.cpp)
+  target_include_directories(test_farm PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+  target_link_libraries(test_farm PRIVATE capwatch_catch_main capwatch_warnings capwatch_app PkgConfig::libpq)
+  add_test(NAME "farm: PostgreSQL ingest, plan, rooms and history, in a throwaway cluster (pg_virtualenv)"
+           COMMAND pg_virtualenv $<TARGET_FILE:test_farm> "[postgres]")
+  set_tests_properties("farm: PostgreSQL ingest, plan, rooms and history, in a throwaway cluster (pg_virtualenv)"
+                       PROPERTIES TIMEOUT 600)
+endif()
+
 # The systemd unit, checked by systemd itself (CI runs no systemd as PID 1;
 # systemd-analyze verify needs none).
 if(NOT CMAKE_CROSSCOMPILING)
   add_test(NAME "systemd: capwatchd.service verifies"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/systemd/verify-unit.sh
                    ${PROJECT_SOURCE_DIR}/systemd/capwatchd.service $<TARGET_FILE:capwatchd>)
+  add_test(NAME "systemd: capwatch-farm.service verifies"
+           COMMAND sh -c "w=$(mktemp -d) && sed \"s|/usr/bin/capwatch |$1 |\" \"$2\" > $w/capwatch-farm.service && out=$(systemd-analyze verify $w/capwatch-farm.service 2>&1); rc=$?; rm -rf $w; echo \"$out\"; [ $rc -eq 0 ] && ! echo \"$out\" | grep -q capwatch-farm.service"
+                   sh $<TARGET_FILE:capwatch> ${PROJECT_SOURCE_DIR}/systemd/capwatch-farm.service)
   # The bench runs through (its figures are make bench's, not a test's):
   # two scans, so each follows a stored warm-up scan in one database.
   add_test(NAME "bench: capwatch-bench runs through two scans of a scenario"

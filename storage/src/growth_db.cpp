@@ -3,7 +3,7 @@
 #include "capwatch/storage/atomic_dir.h"
 #include "capwatch/storage/scan_export.h"
 
-#include <sqlite3.h>
+#include "sqlite_statement.h"
 
 #include <algorithm>
 #include <cmath>
@@ -130,106 +130,31 @@ const char* const kMigrations[] = {
     CREATE VIEW v1_gaps AS
       SELECT slot_at, reason FROM gaps;
     )sql",
+    // v6: the MQTT outbox (growth_db.h, OutboxMessage), written in a scan's
+    // own transaction and emptied as the broker acknowledges. AUTOINCREMENT:
+    // a sequence number is never reused, so the order holds across restarts.
+    R"sql(
+    CREATE TABLE outbox (
+      seq       INTEGER PRIMARY KEY AUTOINCREMENT,
+      msg_id    TEXT NOT NULL UNIQUE,
+      kind      TEXT NOT NULL CHECK (kind IN ('scan', 'harvest', 'event')),
+      topic     TEXT NOT NULL,
+      payload   BLOB NOT NULL,
+      qos       INTEGER NOT NULL CHECK (qos IN (0, 1, 2)),
+      retain    INTEGER NOT NULL CHECK (retain IN (0, 1))
+    );
+    CREATE TABLE outbox_counters (
+      name  TEXT PRIMARY KEY,
+      value INTEGER NOT NULL
+    );
+    INSERT INTO outbox_counters (name, value) VALUES ('sent', 0), ('dropped_scans', 0), ('superseded', 0);
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
 } // namespace
 
 std::span<const char* const> detail::migration_steps() { return kMigrations; }
-
-struct GrowthDb::Handle {
-    sqlite3* db = nullptr;
-    ~Handle() {
-        if (db)
-            sqlite3_close_v2(db); // statements are finalised by their owners first
-    }
-};
-
-namespace {
-
-// How long a writer waits for another connection's lock before giving up.
-constexpr int kBusyTimeoutMs = 5000;
-
-// A lock held by another process is its own error: it names the likely
-// cause, and the daemon may try again rather than give up on a scan.
-[[noreturn]] void throw_db_error(sqlite3* db, const fs::path& file, const std::string& text) {
-    const int code = sqlite3_errcode(db) & 0xff;
-    if (code == SQLITE_BUSY || code == SQLITE_LOCKED)
-        throw DbLocked(file.string() + ": locked by another process for over " + std::to_string(kBusyTimeoutMs / 1000) +
-                       " s (" + text + "); is another capwatchd or a sqlite3 shell holding it?");
-    throw DbError(file.string() + ": " + text);
-}
-
-// A prepared statement, finalised on every path.
-class Statement {
-public:
-    Statement(sqlite3* db, const char* sql, const fs::path& file) : m_db(db), m_file(file) {
-        if (sqlite3_prepare_v2(db, sql, -1, &m_stmt, nullptr) != SQLITE_OK)
-            fail("prepare");
-    }
-    ~Statement() { sqlite3_finalize(m_stmt); }
-    Statement(const Statement&) = delete;
-    Statement& operator=(const Statement&) = delete;
-
-    Statement& bind(int i, int64_t v) { return check(sqlite3_bind_int64(m_stmt, i, v)); }
-    Statement& bind(int i, int v) { return bind(i, static_cast<int64_t>(v)); }
-    Statement& bind(int i, double v) { return check(sqlite3_bind_double(m_stmt, i, v)); }
-    Statement& bind(int i, const std::string& v) {
-        return check(sqlite3_bind_text(m_stmt, i, v.c_str(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
-    }
-    Statement& bind(int i, const std::vector<uint8_t>& v) {
-        return check(sqlite3_bind_blob(m_stmt, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
-    }
-    // True while there is a row.
-    bool step() {
-        const int rc = sqlite3_step(m_stmt);
-        if (rc == SQLITE_ROW)
-            return true;
-        if (rc != SQLITE_DONE)
-            fail("step");
-        return false;
-    }
-    void run() {
-        while (step()) {
-        }
-        sqlite3_reset(m_stmt);
-        sqlite3_clear_bindings(m_stmt);
-    }
-    int columns() const { return sqlite3_column_count(m_stmt); }
-    std::string column_name(int col) const { return sqlite3_column_name(m_stmt, col); }
-    std::string header_line() const {
-        std::string h;
-        for (int c = 0; c < columns(); ++c) {
-            if (c)
-                h += ',';
-            h += column_name(c);
-        }
-        return h;
-    }
-    int64_t integer(int col) const { return sqlite3_column_int64(m_stmt, col); }
-    double real(int col) const { return sqlite3_column_double(m_stmt, col); }
-    std::string text(int col) const {
-        const auto* t = sqlite3_column_text(m_stmt, col);
-        return t ? reinterpret_cast<const char*>(t) : "";
-    }
-    std::vector<uint8_t> blob(int col) const {
-        const auto* b = static_cast<const uint8_t*>(sqlite3_column_blob(m_stmt, col));
-        return b ? std::vector<uint8_t>(b, b + sqlite3_column_bytes(m_stmt, col)) : std::vector<uint8_t>{};
-    }
-
-private:
-    Statement& check(int rc) {
-        if (rc != SQLITE_OK)
-            fail("bind");
-        return *this;
-    }
-    [[noreturn]] void fail(const char* what) const { throw_db_error(m_db, m_file, std::string(what) + ": " + sqlite3_errmsg(m_db)); }
-    sqlite3* m_db;
-    sqlite3_stmt* m_stmt = nullptr;
-    const fs::path& m_file;
-};
-
-} // namespace
 
 GrowthDb::GrowthDb(GrowthDb&&) noexcept = default;
 GrowthDb& GrowthDb::operator=(GrowthDb&&) noexcept = default;
@@ -313,7 +238,8 @@ bool GrowthDb::has_scan(const std::string& scan_id) const {
 }
 
 void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationRecord>& observations,
-                          const std::vector<EventRecord>& events, const std::vector<MushroomState>& states) {
+                          const std::vector<EventRecord>& events, const std::vector<MushroomState>& states,
+                          const OutboxBuilder& outbox) {
     sqlite3* db = m_handle->db;
     exec("BEGIN IMMEDIATE");
     try {
@@ -360,6 +286,8 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
             set_state.bind(1, m.state).bind(2, m.id);
             set_state.run();
         }
+        if (outbox)
+            enqueue_outbox(outbox());
         exec("COMMIT");
     } catch (...) {
         sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr); // nothing of the scan stays

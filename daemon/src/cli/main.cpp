@@ -131,6 +131,36 @@ int main(int argc, char** argv) {
     camera->add_option("--out", cc.out, "folder for rgb.png, depth.png and frame.yaml")->required();
     camera->add_option("--rail-mm", cc.rail_mm, "rail position of the frame (sim, replay); default the first stop");
 
+    app::FarmOptions fo;
+    auto* farm = cli.add_subcommand("farm", "the farm view: every room's MQTT messages in PostgreSQL");
+    farm->require_subcommand(1);
+    const auto farm_db_option = [&](CLI::App* sub) {
+        sub->add_option("--postgres", fo.postgres, "libpq connection string (default: farm.postgres, else PG* variables)");
+    };
+    auto* farm_ingest = farm->add_subcommand("ingest", "subscribe to <prefix>/+/+ and write every message to PostgreSQL");
+    farm_db_option(farm_ingest);
+    farm_ingest->add_option("--broker-host", fo.broker_host, "MQTT broker (default: mqtt.host)");
+    farm_ingest->add_option("--broker-port", fo.broker_port, "MQTT port (default: mqtt.port)")->check(CLI::Range(1, 65535));
+    farm_ingest->add_option("--run-for-s", fo.run_for_s, "stop after this many seconds (0: until SIGTERM)")
+        ->check(CLI::Range(0.0, 1e9));
+    farm_ingest->add_option("--idle-exit-s", fo.idle_exit_s, "stop once nothing arrived for this long (0: never)")
+        ->check(CLI::Range(0.0, 1e9));
+    auto* farm_plan = farm->add_subcommand("plan", "per room: caps ready now and forecast ready within 6, 12, 24 h");
+    farm_db_option(farm_plan);
+    farm_plan->add_option("--at", fo.at, "forecast for this UTC time (default: now)");
+    farm_plan->add_flag("--json", fo.json, "JSON for scripts");
+    auto* farm_rooms = farm->add_subcommand("rooms", "every room's last scan and state; stale or failed ones flagged");
+    farm_db_option(farm_rooms);
+    farm_rooms->add_flag("--stale", fo.stale_only, "only rooms that need attention");
+    farm_rooms->add_option("--stale-after-min", fo.stale_after_min, "silent this long is stale (default: farm.stale_after_min)")
+        ->check(CLI::Range(0.0, 1e9));
+    farm_rooms->add_flag("--json", fo.json, "JSON for scripts");
+    auto* farm_history = farm->add_subcommand("history", "one mushroom's observations, by room and id");
+    farm_db_option(farm_history);
+    farm_history->add_option("ROOM", fo.room, "room")->required();
+    farm_history->add_option("ID", fo.id, "mushroom id")->required()->check(CLI::Range(1, 1 << 30));
+    farm_history->add_flag("--json", fo.json, "JSON for scripts");
+
     // The first word that is not an option (nor --config's or --log-level's
     // value) names the subcommand. CLI11 would take an unknown one as an
     // extra argument, and `capwatch nosuch --help` would print the help and
@@ -194,6 +224,12 @@ int main(int argc, char** argv) {
             return app::run_rail(config, rc);
         if (*camera)
             return app::run_camera(config, cc);
+        if (*farm) {
+            for (CLI::App* sub : {farm_ingest, farm_plan, farm_rooms, farm_history})
+                if (*sub)
+                    fo.action = sub->get_name();
+            return app::run_farm(config, fo);
+        }
     } catch (const storage::FormatError& e) {
         spdlog::error("{}", e.what());
         return 1;

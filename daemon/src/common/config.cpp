@@ -3,6 +3,8 @@
 #include "capwatch/daemon/service/http_api.h"
 #include "capwatch/storage/yaml_fields.h"
 
+#include <cctype>
+
 namespace capwatch::app {
 using storage::YamlMap;
 
@@ -163,6 +165,62 @@ SimulatorConfig parse_simulator(const YamlMap& y) {
     return s;
 }
 
+// A topic segment: no wildcards, no separators, nothing a shell or a
+// consumer's parser trips on.
+bool valid_segment(const std::string& s) {
+    if (s.empty() || s.size() > 64)
+        return false;
+    for (const char ch : s)
+        if (!(std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_'))
+            return false;
+    return true;
+}
+
+MqttConfig parse_mqtt(const YamlMap& y, bool needs_room) {
+    MqttConfig q;
+    q.enabled = y.boolean("enabled", q.enabled);
+    q.host = y.string("host", q.host);
+    q.room = y.string("room", "");
+    q.client_id = y.string("client_id", "");
+    q.topic_prefix = y.string("topic_prefix", q.topic_prefix);
+    q.username = y.string("username", "");
+    q.password_file = y.string("password_file", "");
+    q.ca_file = y.string("ca_file", "");
+    q.cert_file = y.string("cert_file", "");
+    q.key_file = y.string("key_file", "");
+    q.port = y.integer("port", 1, 65535, q.ca_file.empty() ? 1883 : 8883);
+    q.allow_plaintext = y.boolean("allow_plaintext", q.allow_plaintext);
+    q.keepalive_s = y.number("keepalive_s", 5.0, 3600.0, q.keepalive_s);
+    q.ack_timeout_s = y.number("ack_timeout_s", 0.1, 3600.0, q.ack_timeout_s);
+    q.reconnect_max_s = y.number("reconnect_max_s", 0.1, 3600.0, q.reconnect_max_s);
+    q.outbox_max_mb = y.number("outbox_max_mb", 0.01, 1e6, q.outbox_max_mb);
+    q.inflight = y.integer("inflight", 1, 1000, q.inflight);
+    q.discovery = y.boolean("discovery", q.discovery);
+    q.discovery_prefix = y.string("discovery_prefix", q.discovery_prefix);
+    if (q.host.empty())
+        y.fail("host", "must name the broker");
+    if (!valid_segment(q.topic_prefix))
+        y.fail("topic_prefix", "expected letters, digits, '-' or '_', got '" + q.topic_prefix + "'");
+    if (!valid_segment(q.discovery_prefix))
+        y.fail("discovery_prefix", "expected letters, digits, '-' or '_', got '" + q.discovery_prefix + "'");
+    if (needs_room && q.enabled && !valid_segment(q.room))
+        y.fail("room", "required when enabled: this room's name in topics (letters, digits, '-' or '_'), got '" +
+                           q.room + "'");
+    if (!q.room.empty() && !valid_segment(q.room))
+        y.fail("room", "expected letters, digits, '-' or '_', got '" + q.room + "'");
+    if (q.cert_file.empty() != q.key_file.empty())
+        y.fail(q.cert_file.empty() ? "cert_file" : "key_file", "cert_file and key_file go together");
+    if (!q.cert_file.empty() && q.ca_file.empty())
+        y.fail("ca_file", "required with a client certificate (TLS needs the broker's CA)");
+    // Names, passwords and every payload cross the farm's network in the
+    // clear without TLS: off loopback that takes saying so.
+    if (q.ca_file.empty() && !is_loopback(q.host) && !q.allow_plaintext)
+        y.fail("ca_file", "the broker " + q.host +
+                              " is not on this machine: set ca_file for TLS, or allow_plaintext: true to send in the clear");
+    y.reject_unknown_keys();
+    return q;
+}
+
 } // namespace
 
 Config parse_config(const std::string& text, const std::string& source_name) {
@@ -219,6 +277,13 @@ Config parse_config(const std::string& text, const std::string& source_name) {
         c.api.requests_per_s = m->number("requests_per_s", 0.1, 10000.0, c.api.requests_per_s);
         if (c.api.enabled && !is_loopback(c.api.bind) && c.api.token.empty())
             m->fail("token", "required when bind (" + c.api.bind + ") reaches beyond this machine");
+        m->reject_unknown_keys();
+    }
+    if (auto m = root.optional_map("mqtt"))
+        c.mqtt = parse_mqtt(*m, true);
+    if (auto m = root.optional_map("farm")) {
+        c.farm.postgres = m->string("postgres", "");
+        c.farm.stale_after_min = m->number("stale_after_min", 1.0, 1e6, c.farm.stale_after_min);
         m->reject_unknown_keys();
     }
     root.reject_unknown_keys();

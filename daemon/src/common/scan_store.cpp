@@ -2,11 +2,13 @@
 
 #include "capwatch/daemon/common/growth.h"
 #include "capwatch/daemon/common/time_text.h"
+#include "capwatch/daemon/mqtt/messages.h"
 
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
 #include <cstdio>
+#include <map>
 
 namespace capwatch::app {
 
@@ -48,6 +50,19 @@ storage::ScanRecord record_of(const storage::ScanInfo& info, const std::string& 
     rec.pipeline_version = CAPWATCH_VERSION;
     rec.config_hash = config_hash(config);
     return rec;
+}
+
+// The scan's MQTT messages, built in its transaction (none without MQTT).
+storage::OutboxBuilder outbox_of(const storage::GrowthDb& db, const Config& config, const storage::ScanRecord& rec,
+                                 const std::vector<storage::EventRecord>& events) {
+    if (!config.mqtt.enabled)
+        return {};
+    std::map<int, std::string> before;
+    for (const auto& m : db.open_mushrooms())
+        before[m.id] = m.state;
+    return [&db, &config, &rec, &events, before = std::move(before)] {
+        return mqtt::scan_messages(db, config.mqtt, rec, events, before);
+    };
 }
 
 } // namespace
@@ -105,7 +120,7 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
     bool stored = false;
     try {
         storage::write_scan_export(export_root, p.exported, [&] {
-            db.store_scan(rec, obs, events, states);
+            db.store_scan(rec, obs, events, states, outbox_of(db, config, rec, events));
             stored = true;
         });
     } catch (const std::exception& e) {
@@ -122,7 +137,7 @@ void store_failed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, con
     rec.status = "failed";
     rec.reason = reason;
     rec.timing_json = "{}";
-    db.store_scan(rec, {}, {}, {});
+    db.store_scan(rec, {}, {}, {}, outbox_of(db, config, rec, {}));
 }
 
 } // namespace capwatch::app

@@ -40,6 +40,9 @@ void install_signals() {
     sigemptyset(&sa.sa_mask);
     for (const int sig : {SIGTERM, SIGINT, SIGHUP})
         sigaction(sig, &sa, nullptr);
+    // A peer that hangs up (a broker, an HTTP client) is an error on that
+    // socket, not the end of the daemon.
+    std::signal(SIGPIPE, SIG_IGN);
 }
 
 double steady_now() {
@@ -139,6 +142,9 @@ int main(int argc, char** argv) {
             s["activity"] = {{"capture", now.capture.empty() ? "idle" : now.capture},
                              {"processing", now.processing.empty() ? "idle" : now.processing}};
             s["disk_free_bytes"] = app::free_bytes(state_dir);
+            if (const auto m = scanner->mqtt_stats())
+                s["mqtt"] = {{"connected", m->connected}, {"connections", m->connections},
+                             {"published", m->published}, {"acked", m->acked}, {"last_error", m->last_error}};
             return s;
         };
         api = std::make_unique<app::ApiServer>(a);
@@ -167,6 +173,7 @@ int main(int argc, char** argv) {
     double next_s = once ? app::wall_clock_s() : app::slot_at_or_after(app::wall_clock_s(), interval_s);
     notify.ready("ready; first scan at " + app::utc_text(next_s));
     board.set("next_scan_at", app::utc_text(next_s));
+    daemon->set_next_scan_at(next_s);
     board.set("processing", {{"thread_nice", daemon->processing_nice()}, {"queue_capacity", daemon->processing_queue_capacity()}});
     board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
     spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
@@ -213,6 +220,7 @@ int main(int argc, char** argv) {
             daemon->record_gap(missed, "scan " + s.scan_id + " was still running");
         next_s = plan.next_s;
         board.set("next_scan_at", app::utc_text(next_s));
+        daemon->set_next_scan_at(next_s);
     }
     notify.stopping(g_stop ? "stopping on a signal" : "done");
     // What was captured is processed and stored before the database closes

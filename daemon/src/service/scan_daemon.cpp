@@ -4,6 +4,7 @@
 #include "capwatch/daemon/common/process_scan.h"
 #include "capwatch/daemon/common/scan_store.h"
 #include "capwatch/daemon/common/time_text.h"
+#include "capwatch/daemon/mqtt/messages.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/retention.h"
 
@@ -95,7 +96,46 @@ ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool
     : m_config(std::move(config)), m_notify(notifier), m_stop(stop_requested), m_db(open_db(m_config)),
       m_hw(std::make_unique<Hardware>(m_config, rail_log())),
       m_tracker(restored_tracker(m_db, pipeline::TrackConfig{})), m_on_done(std::move(on_done)),
-      m_next_seq(m_db.next_scan_number()) {}
+      m_next_seq(m_db.next_scan_number()) {
+    if (m_config.mqtt.enabled) {
+        m_db.set_outbox_budget(static_cast<long long>(m_config.mqtt.outbox_max_mb * 1e6));
+        m_mqtt = std::make_unique<mqtt::OutboxPublisher>(m_config.mqtt, m_config.storage.db_file(), CAPWATCH_VERSION);
+    }
+}
+
+void ScanDaemon::set_next_scan_at(double slot_s) {
+    {
+        const std::lock_guard lock(m_status_mutex);
+        m_next_scan_at = utc_text(slot_s);
+    }
+    if (m_mqtt)
+        m_worker.submit([this] { refresh_status(); });
+}
+
+std::optional<mqtt::LinkStats> ScanDaemon::mqtt_stats() const {
+    if (!m_mqtt)
+        return std::nullopt;
+    return m_mqtt->stats();
+}
+
+void ScanDaemon::refresh_status() {
+    if (!m_mqtt)
+        return;
+    try {
+        mqtt::StatusInputs in;
+        {
+            const std::lock_guard lock(m_status_mutex);
+            in.next_scan_at = m_next_scan_at;
+            in.self_test_ok = m_self_test.ok;
+            in.self_test_failed = m_self_test.failed;
+        }
+        in.failures_in_a_row = m_stored_failures_in_a_row;
+        in.outbox = m_db.outbox_stats();
+        m_mqtt->set_status(mqtt::status_payload(m_db, m_config.mqtt, in, utc_text(wall_clock_s())).dump());
+    } catch (const std::exception& e) {
+        spdlog::warn("mqtt: status not updated: {}", e.what());
+    }
+}
 
 ScanDaemon::~ScanDaemon() = default;
 
@@ -156,6 +196,12 @@ SelfTestResult ScanDaemon::self_test() {
     } catch (const std::exception& e) {
         spdlog::error("self-test not recorded in the database: {}", e.what());
     }
+    {
+        const std::lock_guard lock(m_status_mutex);
+        m_self_test = r;
+    }
+    if (m_mqtt)
+        m_worker.submit([this] { refresh_status(); });
     return r;
 }
 
@@ -277,6 +323,11 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                 }
             }
             set_activity(&Activity::processing, "");
+            m_stored_failures_in_a_row = sum.status == "failed" ? m_stored_failures_in_a_row + 1 : 0;
+            if (m_mqtt) {
+                m_mqtt->wake();
+                refresh_status();
+            }
             if (m_on_done)
                 m_on_done(sum);
         });

@@ -14,6 +14,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <span>
@@ -43,7 +44,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 5;
+inline constexpr int kGrowthDbVersion = 6;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -124,6 +125,31 @@ struct SelfTestRow {
     std::string version;                     // capwatch's
 };
 
+// One message waiting to leave for the MQTT broker. The outbox lives in the
+// growth database so that a scan and the messages that describe it commit
+// in one transaction: a crash can neither publish a scan that was not
+// stored nor store one that is never published. Payloads are opaque here.
+struct OutboxMessage {
+    int64_t seq = 0;              // the outbox's order (never reused)
+    std::string msg_id;           // unique: "<room>/<scan_id>/<n>"
+    std::string kind;             // scan | harvest | event
+    std::string topic, payload;
+    int qos = 1;
+    bool retain = false;
+};
+
+struct OutboxStats {
+    long pending = 0;
+    long long pending_bytes = 0;
+    long long sent = 0;            // deleted on the broker's PUBACK
+    long long dropped_scans = 0;   // per-scan summaries dropped over the byte budget
+    long long superseded = 0;      // unsent retained harvest lists replaced by a newer one
+};
+
+// Builds a scan's messages inside its transaction, after its rows are
+// written: the builder reads this connection, which sees them.
+using OutboxBuilder = std::function<std::vector<OutboxMessage>()>;
+
 class GrowthDb {
 public:
     // Opens (creating and migrating when writable) the database at `file`.
@@ -140,8 +166,21 @@ public:
     bool has_scan(const std::string& scan_id) const;
     // One transaction: the scan, its observations, events and the states of
     // the mushrooms it touched. New mushroom ids are created as needed.
+    // With `outbox`, the messages it builds join the same transaction.
     void store_scan(const ScanRecord& scan, const std::vector<ObservationRecord>& observations,
-                    const std::vector<EventRecord>& events, const std::vector<MushroomState>& states);
+                    const std::vector<EventRecord>& events, const std::vector<MushroomState>& states,
+                    const OutboxBuilder& outbox = {});
+
+    // The outbox, oldest first: up to `limit` messages after `after_seq`.
+    std::vector<OutboxMessage> outbox_after(int64_t after_seq, int limit) const;
+    // The broker acknowledged them (PUBACK): gone, and counted as sent, in
+    // one transaction.
+    void outbox_delete(const std::vector<int64_t>& seqs);
+    OutboxStats outbox_stats() const;
+    // Past this many payload bytes (0: no limit) each store drops the oldest
+    // per-scan summaries first; events and the newest harvest list are
+    // never dropped.
+    void set_outbox_budget(long long bytes) { m_outbox_budget_bytes = bytes; }
 
     std::vector<MushroomRow> mushrooms(const std::optional<std::string>& state = std::nullopt) const;
     // A page of them: ids above `after_id`, at most `limit` (-1: all), by id.
@@ -184,6 +223,10 @@ private:
     GrowthDb() = default;
     void exec(const char* sql) const;
     void migrate();
+    // Inside store_scan's transaction.
+    void enqueue_outbox(const std::vector<OutboxMessage>& messages);
+
+    long long m_outbox_budget_bytes = 0;
 
     struct Handle;
     std::unique_ptr<Handle> m_handle;

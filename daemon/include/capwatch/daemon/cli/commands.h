@@ -113,4 +113,23 @@ struct CameraCommand {
 
 int run_camera(const Config& config, const CameraCommand& command);
 
+// The farm view (issue: many rooms): ingest every room's MQTT messages into
+// PostgreSQL, and read the farm's harvest plan, its rooms, one cap's history.
+struct FarmOptions {
+    std::string action;                       // ingest | plan | rooms | history
+    std::optional<std::string> postgres;      // overrides farm.postgres
+    std::optional<std::string> broker_host;   // overrides mqtt.host
+    std::optional<int> broker_port;           // overrides mqtt.port
+    double run_for_s = 0;                     // ingest: stop after this long (0: until SIGTERM)
+    double idle_exit_s = 0;                   // ingest: stop once quiet this long (0: never)
+    std::optional<std::string> at;            // plan: forecast for this UTC time (default: now)
+    std::optional<double> stale_after_min;    // rooms: overrides farm.stale_after_min
+    bool stale_only = false;                  // rooms: only those needing attention
+    bool json = false;
+    std::string room;                         // history
+    int id = 0;                               // history
+};
+
+int run_farm(const Config& config, const FarmOptions& options);
+
 } // namespace capwatch::app

@@ -148,6 +148,37 @@ struct ApiConfig {
     double requests_per_s = 20.0;
 };
 
+// The room's MQTT link (daemon/README.md, "MQTT"). Off by default: a room on
+// its own needs no broker.
+struct MqttConfig {
+    bool enabled = false;
+    std::string host = "127.0.0.1";
+    int port = 1883;                    // 8883 is the usual port with TLS
+    std::string room;                   // this room's topic segment, capwatch/<room>/...
+    std::string client_id;              // empty: capwatch-<room>
+    std::string topic_prefix = "capwatch";
+    std::string username;
+    std::string password_file;          // the password, read once at start (keeps it out of the config)
+    std::string ca_file;                // TLS: the broker's CA (PEM); set = TLS on
+    std::string cert_file, key_file;    // TLS: this room's client certificate, if the broker asks for one
+    bool allow_plaintext = false;       // needed for a broker off loopback without TLS
+    double keepalive_s = 30.0;          // pings on a quiet connection (libmosquitto: at least 5 s)
+    double ack_timeout_s = 20.0;        // a message unacknowledged this long: the connection is stalled
+    double reconnect_max_s = 30.0;      // back-off between connection attempts, doubling up to this
+    double outbox_max_mb = 50.0;        // past it the oldest unsent scan summaries are dropped (never events)
+    int inflight = 20;                  // messages sent and not yet acknowledged
+    bool discovery = true;              // Home Assistant MQTT discovery configs
+    std::string discovery_prefix = "homeassistant";
+    std::string topic(const std::string& leaf) const { return topic_prefix + "/" + room + "/" + leaf; }
+    std::string effective_client_id(const std::string& fallback) const { return client_id.empty() ? fallback : client_id; }
+};
+
+// The farm view (`capwatch farm`): every room's messages into PostgreSQL.
+struct FarmConfig {
+    std::string postgres;               // libpq connection string; empty: libpq's PG* environment
+    double stale_after_min = 30.0;      // a room whose last scan is older is stale
+};
+
 struct Config {
     std::string source;                 // file it came from, or "<embedded sim.yaml>"
     CameraConfig camera;
@@ -161,6 +192,8 @@ struct Config {
     ScheduleConfig schedule;
     StorageConfig storage;
     ApiConfig api;
+    MqttConfig mqtt;
+    FarmConfig farm;
 };
 
 // Throws storage::FormatError naming file, line, key path and expectation.

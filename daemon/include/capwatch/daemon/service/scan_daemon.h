@@ -11,6 +11,7 @@
 #include "capwatch/daemon/service/capture.h"
 #include "capwatch/daemon/common/config.h"
 #include "capwatch/daemon/common/hardware.h"
+#include "capwatch/daemon/mqtt/publisher.h"
 #include "capwatch/daemon/service/notify.h"
 #include "capwatch/daemon/service/ordered_worker.h"
 #include "capwatch/pipeline/track.h"
@@ -85,6 +86,11 @@ public:
     // A new config (SIGHUP): the drivers are rebuilt with it.
     void reconfigure(Config config);
     const Config& config() const { return m_config; }
+    // The next slot, for the MQTT status topic.
+    void set_next_scan_at(double slot_s);
+    // The MQTT link's state; empty without MQTT. (Its settings are read at
+    // start: a SIGHUP does not change them.)
+    std::optional<mqtt::LinkStats> mqtt_stats() const;
     Activity activity() const;
     // The processing thread's nice value.
     int processing_nice() const { return m_worker.nice_value(); }
@@ -119,6 +125,13 @@ private:
     mutable std::mutex m_activity_mutex;
     Activity m_activity;
     void set_activity(std::string Activity::*which, std::string text);
+    // On the processing thread: the retained status from what is stored.
+    void refresh_status();
+    std::unique_ptr<mqtt::OutboxPublisher> m_mqtt;
+    std::mutex m_status_mutex;
+    std::string m_next_scan_at;           // under m_status_mutex
+    SelfTestResult m_self_test;           // under m_status_mutex
+    int m_stored_failures_in_a_row = 0;   // the processing thread's
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };
 

@@ -5,6 +5,7 @@
 #                printing the plan), then the harvest list and one history (SERVE=1: keep it running)
 #   make test    build and run every test
 #   make bench   speed and accuracy figures (medians)
+#   make bench-farm  50 rooms through one broker into one PostgreSQL, and the plan query at a year
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
 #   make cross-test  run the unit tests of the cross build under qemu
 
@@ -17,7 +18,7 @@ DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build demo test bench cross cross-deps cross-test clean
+.PHONY: all deps configure build demo test bench bench-farm cross cross-deps cross-test clean
 
 all: build
 
@@ -84,6 +85,12 @@ BENCH_ARGS ?= --simulate-128 --db-scans 52560 --daemon-cycles 144
 bench: build
 	@$(BUILD)/capwatch-bench $(BENCH_ARGS)
 	@tests/web/page-test.sh $(BUILD) --report || true
+
+# 50 rooms of ~300 caps through one broker into one PostgreSQL, and the
+# harvest plan over a year of data (FARM_ARGS: rooms, farm hours, caps).
+FARM_ARGS ?= 50 6 300
+bench-farm: build
+	@daemon/bench/farm-bench.sh $(BUILD) $(FARM_ARGS)
 
 cross-deps:
 	@.ci/install-deps host lib cross

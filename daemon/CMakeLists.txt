@@ -69,3 +69,7 @@ set_target_properties(capwatch-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJE
 add_executable(capwatchd src/service/capwatchd.cpp)
 target_link_libraries(capwatchd PRIVATE capwatch_app CLI11::CLI11 capwatch_warnings)
 set_target_properties(capwatchd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
+add_executable(capwatch-farm-bench src/tools/farm_bench.cpp)
+target_link_libraries(capwatch-farm-bench PRIVATE capwatch_app CLI11::CLI11 PkgConfig::libpq capwatch_warnings)
+set_target_properties(capwatch-farm-bench PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})

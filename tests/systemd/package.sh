@@ -9,7 +9,8 @@ trap 'rm -rf "$work"' EXIT
 DESTDIR=$work/root cmake --install "$build" --prefix /usr > /dev/null
 for f in usr/bin/capwatch usr/bin/capwatchd usr/lib/systemd/system/capwatchd.service \
          usr/lib/udev/rules.d/99-capwatch.rules usr/lib/sysusers.d/capwatch.conf \
-         usr/lib/tmpfiles.d/capwatch.conf etc/capwatch/capwatch.yaml; do
+         usr/lib/tmpfiles.d/capwatch.conf etc/capwatch/capwatch.yaml \
+         usr/lib/systemd/system/capwatch-farm.service etc/capwatch/farm.yaml; do
     [[ -f $work/root/$f ]] || { echo "cmake --install left out $f"; exit 1; }
 done
 # The installed config is a valid one.
@@ -18,7 +19,7 @@ done
     { cat "$work/cpack.log"; exit 1; }
 deb=$(ls "$work"/pkg/capwatch_*.deb)
 depends=$(dpkg-deb -f "$deb" Depends)
-for lib in libopencv-core libsqlite3 libgpiod libusb-1.0 libsystemd libyaml-cpp; do
+for lib in libopencv-core libsqlite3 libgpiod libusb-1.0 libsystemd libyaml-cpp libmosquitto libpq; do
     grep -q "$lib" <<< "$depends" || { echo "Depends lacks $lib: $depends"; exit 1; }
 done
 listing=$(dpkg-deb -c "$deb")
@@ -26,5 +27,6 @@ grep -q './usr/bin/capwatchd$' <<< "$listing"
 grep -q './usr/lib/systemd/system/capwatchd.service$' <<< "$listing"
 dpkg-deb -e "$deb" "$work/control"
 grep -qx '/etc/capwatch/capwatch.yaml' "$work/control/conffiles"
+grep -qx '/etc/capwatch/farm.yaml' "$work/control/conffiles"
 grep -q 'systemd-sysusers' "$work/control/postinst"
 echo "package $(basename "$deb") checked"

@@ -74,6 +74,9 @@ if(NOT CMAKE_CROSSCOMPILING)
   add_executable(test_farm mqtt/test_farm.cpp)
   target_include_directories(test_farm PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
   target_link_libraries(test_farm PRIVATE capwatch_catch_main capwatch_warnings capwatch_app PkgConfig::libpq)
+  target_compile_definitions(test_farm PRIVATE CAPWATCH_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                             CAPWATCH_CLI="$<TARGET_FILE:capwatch>" CAPWATCH_DAEMON="$<TARGET_FILE:capwatchd>")
+  add_dependencies(test_farm capwatch)
   add_test(NAME "farm: PostgreSQL ingest, plan, rooms and history, in a throwaway cluster (pg_virtualenv)"
            COMMAND pg_virtualenv $<TARGET_FILE:test_farm> "[postgres]")
   set_tests_properties("farm: PostgreSQL ingest, plan, rooms and history, in a throwaway cluster (pg_virtualenv)"

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 #include <libpq-fe.h>
 
+#include <cstdio>
 #include <thread>
 
 using namespace capwatch;
@@ -113,6 +114,22 @@ TEST_CASE("farm db: ingest twice changes nothing, and the plan, rooms and histor
     CHECK(plan[0].within_24h == in24);
     CHECK(ready + in24 == 8);
     CHECK(plan_before[0].ready_now == plan[0].ready_now);
+    // `capwatch farm plan --json` says the same, through the CLI.
+    {
+        const std::string cmd = std::string(CAPWATCH_CLI) + " farm plan --json --at " + at;
+        FILE* p = ::popen(cmd.c_str(), "r");
+        REQUIRE(p);
+        std::string out;
+        char buf[4096];
+        while (const size_t n = std::fread(buf, 1, sizeof buf, p))
+            out.append(buf, n);
+        REQUIRE(::pclose(p) == 0);
+        const json cli = json::parse(out);
+        REQUIRE(cli["plan"].size() == 2);
+        CHECK(cli["plan"][0]["room"] == "room-a");
+        CHECK(cli["plan"][0]["ready_now"] == ready);
+        CHECK(cli["plan"][0]["within_24h"] == in24);
+    }
     // A day later every growing cap of room A is forecast ready.
     const auto later = farm.harvest_plan("2099-01-01T00:00:00Z");
     CHECK(later[0].ready_now == 8);

@@ -116,7 +116,7 @@ api:
   bind: 127.0.0.1              # another address (a picking robot on the LAN) needs a token
   port: 8080
   token: ""                    # "Authorization: Bearer <token>"; required off loopback
-  requests_per_s: 20.0
+  requests_per_s: 20.0         # per client address (a burst of twice as many), then 429
 
 # MQTT out of this room (daemon/README.md, "MQTT"): status, each scan, the
 # harvest list and events, and Home Assistant discovery. Off until a room

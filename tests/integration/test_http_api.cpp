@@ -11,7 +11,13 @@
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
+#include <chrono>
 #include <fstream>
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 using namespace capwatch;
 using capwatch::testing::TempDir;
@@ -79,7 +85,52 @@ nlohmann::json body(const httplib::Result& r) {
     return nlohmann::json::parse(r->body);
 }
 
+// One GET from the loopback address `from` (127.0.0.0/8 is all this
+// machine's), as a second client would send it; its status code.
+int get_from(const std::string& from, int port, const std::string& path) {
+    const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in src{}, dst{};
+    src.sin_family = dst.sin_family = AF_INET;
+    ::inet_pton(AF_INET, from.c_str(), &src.sin_addr);
+    ::inet_pton(AF_INET, "127.0.0.1", &dst.sin_addr);
+    dst.sin_port = htons(static_cast<uint16_t>(port));
+    if (::bind(s, reinterpret_cast<sockaddr*>(&src), sizeof src) != 0 ||
+        ::connect(s, reinterpret_cast<sockaddr*>(&dst), sizeof dst) != 0) {
+        ::close(s);
+        return -1;
+    }
+    const std::string req = "GET " + path + " HTTP/1.1\r\nHost: capwatch\r\nConnection: close\r\n\r\n";
+    ::send(s, req.data(), req.size(), MSG_NOSIGNAL);
+    char buf[64] = {};
+    const ssize_t n = ::recv(s, buf, sizeof buf - 1, MSG_WAITALL);
+    ::close(s);
+    int code = -1;
+    if (n > 12)
+        std::sscanf(buf, "HTTP/1.1 %d", &code);
+    return code;
+}
+
 } // namespace
+
+TEST_CASE("api: the rate limit is per client: a flood from one address leaves another's requests answered",
+          "[api][bad-input]") {
+    Api api({}, 5.0); // 5 a second, bursts of 10, per address
+    int flood_refused = 0;
+    const auto t0 = std::chrono::steady_clock::now();
+    for (int i = 0; i < 60; ++i)
+        flood_refused += get_from("127.0.0.2", api.server->port(), "/api/v1/scans") == 429;
+    const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    // The flooder is held to its own bucket: the burst, and what refilled
+    // while it sent (however slow this machine is today).
+    CHECK(60 - flood_refused <= 10 + static_cast<int>(5.0 * took_s) + 1);
+    if (took_s < 8.0) // 60 requests in 8 s would all fit the rate: nothing to refuse
+        CHECK(flood_refused > 0);
+    // Another client, right after, has its own burst: all answered.
+    int answered = 0;
+    for (int i = 0; i < 8; ++i)
+        answered += get_from("127.0.0.3", api.server->port(), "/api/v1/scans") == 200;
+    CHECK(answered == 8);
+}
 
 TEST_CASE("api: status, scans, mushrooms, history, harvest and metrics answer from the database", "[api]") {
     Api api;
@@ -223,6 +274,11 @@ TEST_CASE("api: a bearer token when one is set, 429 past the rate, a port in use
         CHECK(refused >= 5);
     }
     Api first;
+    CHECK(app::constant_time_equal("Bearer s3cret", "Bearer s3cret"));
+    CHECK_FALSE(app::constant_time_equal("Bearer s3cres", "Bearer s3cret"));
+    CHECK_FALSE(app::constant_time_equal("Bearer s3cre", "Bearer s3cret"));   // a prefix
+    CHECK_FALSE(app::constant_time_equal("Bearer s3cretX", "Bearer s3cret")); // longer
+    CHECK_FALSE(app::constant_time_equal("", "Bearer s3cret"));
     app::ApiOptions o;
     o.port = first.server->port();
     o.db_file = first.dir / "growth.db";

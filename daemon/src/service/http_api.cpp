@@ -12,7 +12,9 @@
 #include <fstream>
 #include <mutex>
 #include <sstream>
+#include <string_view>
 #include <thread>
+#include <unordered_map>
 
 namespace capwatch::app {
 namespace fs = std::filesystem;
@@ -26,6 +28,17 @@ ApiOptions api_options(const Config& config) {
     a.db_file = config.storage.db_file();
     a.export_root = config.storage.export_root();
     return a;
+}
+
+bool constant_time_equal(std::string_view given, std::string_view expected) {
+    // Time depends on the length of what was given, never on where it
+    // first differs from the secret.
+    unsigned diff = given.size() != expected.size() ? 1u : 0u;
+    for (size_t i = 0; i < given.size(); ++i) {
+        const unsigned char want = expected.empty() ? 0 : static_cast<unsigned char>(expected[i % expected.size()]);
+        diff |= static_cast<unsigned char>(given[i]) ^ want;
+    }
+    return diff == 0;
 }
 
 bool is_loopback(const std::string& bind) {
@@ -66,25 +79,48 @@ std::string scan_id_param(const std::string& text) {
     return text;
 }
 
-// Token bucket: `rate` a second, bursts of twice that.
-class RateLimit {
+// Token buckets, one per client address: `rate` a second, bursts of twice
+// that. One busy client (a robot polling in a loop) runs out of its own
+// tokens, not everyone's. The table is bounded: past `max_clients`, idle
+// clients' buckets (full again) are forgotten first.
+class RateLimits {
 public:
-    explicit RateLimit(double rate) : m_rate(rate), m_tokens(2 * rate) {}
-    bool take() {
+    explicit RateLimits(double rate, size_t max_clients = 4096) : m_rate(rate), m_max(max_clients) {}
+    bool take(const std::string& client) {
         const std::lock_guard lock(m_mutex);
         const auto now = std::chrono::steady_clock::now();
-        m_tokens = std::min(2 * m_rate, m_tokens + m_rate * std::chrono::duration<double>(now - m_last).count());
-        m_last = now;
-        if (m_tokens < 1.0)
+        auto it = m_buckets.find(client);
+        if (it == m_buckets.end()) {
+            if (m_buckets.size() >= m_max)
+                forget_idle(now);
+            it = m_buckets.emplace(client, Bucket{2 * m_rate, now}).first;
+        }
+        Bucket& b = it->second;
+        b.tokens = std::min(2 * m_rate, b.tokens + m_rate * std::chrono::duration<double>(now - b.last).count());
+        b.last = now;
+        if (b.tokens < 1.0)
             return false;
-        m_tokens -= 1.0;
+        b.tokens -= 1.0;
         return true;
     }
 
 private:
+    struct Bucket {
+        double tokens;
+        std::chrono::steady_clock::time_point last;
+    };
+    void forget_idle(std::chrono::steady_clock::time_point now) {
+        const double refill_s = 2.0; // a bucket idle this long is full: forgetting it changes nothing
+        for (auto it = m_buckets.begin(); it != m_buckets.end();)
+            it = std::chrono::duration<double>(now - it->second.last).count() > refill_s ? m_buckets.erase(it)
+                                                                                          : std::next(it);
+        if (m_buckets.size() >= m_max)
+            m_buckets.erase(m_buckets.begin()); // all busy: an arbitrary one starts afresh
+    }
     std::mutex m_mutex;
-    double m_rate, m_tokens;
-    std::chrono::steady_clock::time_point m_last = std::chrono::steady_clock::now();
+    double m_rate;
+    size_t m_max;
+    std::unordered_map<std::string, Bucket> m_buckets;
 };
 
 } // namespace
@@ -93,8 +129,8 @@ struct ApiServer::Impl {
     ApiOptions opt;
     httplib::Server server;
     std::thread thread;
-    RateLimit rate_limit;
-    explicit Impl(ApiOptions o) : opt(std::move(o)), rate_limit(opt.requests_per_s) {}
+    RateLimits rate_limits;
+    explicit Impl(ApiOptions o) : opt(std::move(o)), rate_limits(opt.requests_per_s) {}
 
     storage::GrowthDb db() const {
         try {
@@ -130,19 +166,28 @@ struct ApiServer::Impl {
             ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
         });
         server.set_payload_max_length(8 * 1024);
+        // A client that stops sending or reading lets go of its worker
+        // thread within seconds, and a kept-alive connection serves a
+        // bounded number of requests. (A flood of half-open connections can
+        // still hold every worker for those seconds: issue 16.)
+        server.set_read_timeout(5, 0);
+        server.set_write_timeout(5, 0);
+        server.set_keep_alive_timeout(5);
+        server.set_keep_alive_max_count(100);
         server.set_pre_routing_handler([this](const httplib::Request& req, httplib::Response& res) {
             // The page and the health check hold no data: they are served
             // without the token, and the page asks for it.
             const bool open_path = req.path == "/healthz" || req.path == "/" || req.path == "/index.html";
             if (!open_path && !opt.token.empty() &&
-                req.get_header_value("Authorization") != "Bearer " + opt.token) {
+                !constant_time_equal(req.get_header_value("Authorization"), "Bearer " + opt.token)) {
                 res.set_header("WWW-Authenticate", "Bearer");
                 send_error(res, 401, "a bearer token is required (Authorization: Bearer <api.token>)");
                 return httplib::Server::HandlerResponse::Handled;
             }
-            if (!rate_limit.take()) {
+            if (!rate_limits.take(req.remote_addr)) {
                 res.set_header("Retry-After", "1");
-                send_error(res, 429, "too many requests; at most " + std::to_string(opt.requests_per_s) + " a second");
+                send_error(res, 429, "too many requests from " + req.remote_addr + "; at most " +
+                                         std::to_string(opt.requests_per_s) + " a second per client");
                 return httplib::Server::HandlerResponse::Handled;
             }
             return httplib::Server::HandlerResponse::Unhandled;

@@ -145,7 +145,7 @@ struct ApiConfig {
     std::string bind = "127.0.0.1";     // any other address needs a token
     int port = 8080;                    // 0: any free port
     std::string token;                  // bearer token; required off loopback
-    double requests_per_s = 20.0;
+    double requests_per_s = 20.0;       // per client address
 };
 
 // The room's MQTT link (daemon/README.md, "MQTT"). Off by default: a room on

@@ -24,6 +24,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <string_view>
 
 namespace capwatch::app {
 
@@ -31,7 +32,7 @@ struct ApiOptions {
     std::string bind = "127.0.0.1";
     int port = 8080;                 // 0: any free port (tests)
     std::string token;               // required as "Authorization: Bearer <token>" when not empty
-    double requests_per_s = 20.0;    // over that (a burst of twice as many): 429
+    double requests_per_s = 20.0;    // per client address; over that (a burst of twice as many): 429
     std::filesystem::path db_file;
     std::filesystem::path export_root;
     // The daemon's own state for /api/v1/status and /metrics.
@@ -44,6 +45,10 @@ ApiOptions api_options(const Config& config);
 
 // The web page served at / (daemon/web/index.html, embedded at build time).
 const std::string& web_page_html();
+
+// The bearer token check, in time that does not tell how much of a guess
+// was right.
+bool constant_time_equal(std::string_view given, std::string_view expected);
 
 // Whether `bind` only reaches this machine.
 bool is_loopback(const std::string& bind);

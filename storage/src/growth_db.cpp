@@ -623,6 +623,13 @@ std::vector<SelfTestRow> GrowthDb::self_tests(int last) const {
     return out;
 }
 
+std::optional<std::pair<double, double>> GrowthDb::scan_time_range() const {
+    Statement s(m_handle->db, "SELECT min(started_s), max(started_s), count(*) FROM scans", m_file);
+    if (!s.step() || s.integer(2) == 0)
+        return std::nullopt;
+    return std::make_pair(s.real(0), s.real(1));
+}
+
 long long GrowthDb::next_scan_number() const {
     // Scan ids are decimal sequence numbers; the daemon goes on from the
     // highest, whether a replay or the daemon stored it.

@@ -1,5 +1,6 @@
 // capwatchd as systemd runs it: its own process, the simulated rig, and a
 // test socket in NOTIFY_SOCKET that receives what systemd would.
+#include "capwatch/daemon/common/time_text.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 
@@ -249,6 +250,38 @@ TEST_CASE("capwatchd: READY after the self-test, watchdog pings, a STATUS per sc
     REQUIRE(scans.size() == 2);
     CHECK(scans[1].mushrooms > 100);
     CHECK(fs::is_regular_file(dir / "state" / "exports" / "000002" / "scan.json"));
+}
+
+TEST_CASE("capwatchd on the simulator: a restart carries the bed clock on, so stored times never run backwards",
+          "[cli][daemon]") {
+    TempDir dir("capwatchd-restart");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", kRig + "schedule:\n  interval_min: 0.05\n");
+    for (int run = 0; run < 2; ++run) {
+        NotifySocket sock(dir / ("notify" + std::to_string(run) + ".sock"));
+        Daemon d({"--config", cfg.string(), "--cycles", "2"}, sock.path(), dir / "log.txt", false);
+        const int rc = d.wait(std::chrono::seconds(120));
+        INFO(read_file(dir / "log.txt"));
+        REQUIRE(rc == 0);
+    }
+    const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
+    const auto scans = db.scans();
+    REQUIRE(scans.size() == 4);
+    // The bed runs 200x: a 3 s slot is 10 bed minutes. Before, the second
+    // run started again from the wall clock, hours behind the first run's.
+    std::vector<double> t;
+    for (const auto& s : scans)
+        t.push_back(capwatch::app::parse_utc(s.started_at).value_or(0.0));
+    for (size_t i = 1; i < t.size(); ++i) {
+        INFO(scans[i - 1].started_at << " then " << scans[i].started_at);
+        // About one bed interval (10 min) apart; a capture that starts 50 ms
+        // late is 10 bed seconds late, so half an interval is the bound.
+        CHECK(t[i] - t[i - 1] >= 300.0);
+        CHECK(scans[i].scan_id > scans[i - 1].scan_id);
+    }
+    const auto range = db.scan_time_range();
+    REQUIRE(range);
+    CHECK(range->first == Approx(t.front()));
+    CHECK(range->second == Approx(t.back()));
 }
 
 TEST_CASE("capwatchd: a grab that hangs stops the watchdog pings until it returns", "[cli][daemon][fault]") {

@@ -223,11 +223,14 @@ void ScanDaemon::record_gap(double slot_s, const std::string& reason) {
     m_worker.submit([this, bed_s, reason] { m_db.record_gap(utc_text(bed_s), bed_s, reason); });
 }
 
+bool ScanDaemon::bed_clock_scaled() const {
+    return m_config.camera.backend == "sim" && m_config.simulator.bed_time_scale != 1.0;
+}
+
 double ScanDaemon::bed_clock_s(double wall_s) const {
-    const double scale = m_config.simulator.bed_time_scale;
-    if (m_config.camera.backend != "sim" || scale == 1.0 || m_first_slot_s < 0)
+    if (!bed_clock_scaled() || m_first_slot_s < 0)
         return wall_s;
-    return m_first_slot_s + (wall_s - m_first_slot_s) * scale;
+    return m_bed_origin_s + (wall_s - m_first_slot_s) * m_config.simulator.bed_time_scale;
 }
 
 void ScanDaemon::drain() { m_worker.drain(); }
@@ -258,8 +261,19 @@ void ScanDaemon::watchdog() {
 }
 
 CaptureReport ScanDaemon::scan(double slot_s) {
-    if (m_first_slot_s < 0)
+    if (m_first_slot_s < 0) {
         m_first_slot_s = slot_s;
+        m_bed_origin_s = m_bed_start_s = slot_s;
+        const auto stored = bed_clock_scaled() ? m_db.scan_time_range() : std::nullopt;
+        if (stored) {
+            // One bed interval after the last stored scan, or now if the
+            // wall clock has overtaken the bed's; the flush began with the
+            // first stored scan.
+            const double interval_bed_s = m_config.schedule.interval_min * 60.0 * m_config.simulator.bed_time_scale;
+            m_bed_origin_s = std::max(slot_s, stored->second + interval_bed_s);
+            m_bed_start_s = stored->first;
+        }
+    }
     CaptureReport rep;
     const long long seq = m_next_seq++;
     rep.scan_id = storage::scan_id_of(seq);
@@ -268,8 +282,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     info.started_at = utc_text(std::floor(bed_clock_s(wall_clock_s()))); // whole seconds, as people read it
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
-                     m_config.simulator.start_h +
-                         (slot_s - m_first_slot_s) * m_config.simulator.bed_time_scale / 3600.0);
+                     m_config.simulator.start_h + (bed_clock_s(slot_s) - m_bed_start_s) / 3600.0);
 
     CaptureHooks hooks;
     hooks.abort_reason = [this]() -> std::string {

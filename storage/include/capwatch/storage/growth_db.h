@@ -207,6 +207,9 @@ public:
     std::vector<GapRow> gaps(int last = 0) const;  // all when 0, newest last
     void record_self_test(const SelfTestRow& row);
     std::vector<SelfTestRow> self_tests(int last = 0) const; // all when 0, newest last
+    // The first and the last scan's start (seconds since the epoch); empty
+    // when no scan is stored.
+    std::optional<std::pair<double, double>> scan_time_range() const;
     // The sequence number the next scan takes (one past the highest scan_id).
     long long next_scan_number() const;
     // Caps the file at `pages` database pages, so a write past it fails as

@@ -101,8 +101,12 @@ private:
     // The time stamped on scans. On the simulator the bed grows
     // `bed_time_scale` times faster than real time, and the scans' times
     // follow the bed's clock from the first slot on, so histories and growth
-    // rates read as on a rig; elsewhere, the wall clock.
+    // rates read as on a rig; elsewhere, the wall clock. A restarted daemon's
+    // bed clock carries on from the last stored scan (it ran ahead of the
+    // wall clock), so stored times never run backwards, and the simulated
+    // bed grows on from where it was.
     double bed_clock_s(double wall_s) const;
+    bool bed_clock_scaled() const;
     // On the processing thread.
     void process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at,
                  ScanSummary& sum);
@@ -121,6 +125,8 @@ private:
     long long m_next_seq;        // the scan loop's: numbers are given at capture
     int m_failures_in_a_row = 0;
     double m_first_slot_s = -1;
+    double m_bed_origin_s = 0;   // the bed clock at m_first_slot_s
+    double m_bed_start_s = 0;    // the bed clock when the flush was simulator.start_h old
     std::atomic<bool> m_stall_logged{false};
     mutable std::mutex m_activity_mutex;
     Activity m_activity;

@@ -57,16 +57,8 @@ Room room_messages(const std::string& room, int scans, int caps, bool picking) {
 }
 
 void ingest_all(storage::FarmDb& farm, const std::vector<storage::OutboxMessage>& messages) {
-    for (const auto& m : messages) {
-        const app::farm::Message msg = app::farm::parse_message("capwatch", m.topic, m.payload);
-        std::visit(
-            [&](const auto& x) {
-                using T = std::decay_t<decltype(x)>;
-                if constexpr (!std::is_same_v<T, app::farm::Offline> && !std::is_same_v<T, app::farm::Ignored>)
-                    farm.ingest(x);
-            },
-            msg);
-    }
+    for (const auto& m : messages)
+        app::farm::store_message(farm, app::farm::parse_message("capwatch", m.topic, m.payload));
 }
 
 } // namespace

@@ -162,10 +162,7 @@ Message parse_message(const std::string& topic_prefix, const std::string& topic,
     return Ignored{"unknown leaf '" + leaf + "'"};
 }
 
-namespace {
-
-// Writes one message; true when it was new.
-bool store(storage::FarmDb& db, const Message& m) {
+bool store_message(storage::FarmDb& db, const Message& m) {
     return std::visit(
         [&db](const auto& x) -> bool {
             using T = std::decay_t<decltype(x)>;
@@ -180,8 +177,6 @@ bool store(storage::FarmDb& db, const Message& m) {
         },
         m);
 }
-
-} // namespace
 
 IngestStats run_ingest(const IngestOptions& options, const std::atomic<bool>& stop,
                        const std::function<void(const IngestStats&)>& progress) {
@@ -226,7 +221,7 @@ IngestStats run_ingest(const IngestOptions& options, const std::atomic<bool>& st
                     for (const auto& [topic, payload] : pending) {
                         try {
                             const Message m = parse_message(options.topic_prefix, topic, payload);
-                            (store(*db, m) ? fresh : dup) += !std::holds_alternative<Ignored>(m);
+                            (store_message(*db, m) ? fresh : dup) += !std::holds_alternative<Ignored>(m);
                         } catch (const storage::FarmDbError&) {
                             throw;
                         } catch (const std::exception& e) {

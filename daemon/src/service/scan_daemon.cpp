@@ -108,7 +108,10 @@ void ScanDaemon::set_next_scan_at(double slot_s) {
         const std::lock_guard lock(m_status_mutex);
         m_next_scan_at = utc_text(slot_s);
     }
-    if (m_mqtt)
+    // A scan queued or being processed refreshes the status once it is
+    // stored, and reads this time then; a job of its own would only build
+    // the same status twice, and take a place in the scans' bounded queue.
+    if (m_mqtt && m_scans_in_flight.load() == 0)
         m_worker.submit([this] { refresh_status(); });
 }
 
@@ -313,6 +316,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     const std::string captured_at = utc_text(bed_clock_s(wall_clock_s()));
     // The frames go to the processing thread with a copy of the config they
     // were taken under (a SIGHUP may change ours meanwhile).
+    ++m_scans_in_flight;
     rep.queue_wait_s = m_worker.submit(
         [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
             ScanSummary sum;
@@ -337,6 +341,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
             }
             set_activity(&Activity::processing, "");
             m_stored_failures_in_a_row = sum.status == "failed" ? m_stored_failures_in_a_row + 1 : 0;
+            --m_scans_in_flight; // before the refresh reads the next slot (set_next_scan_at)
             if (m_mqtt) {
                 m_mqtt->wake();
                 refresh_status();

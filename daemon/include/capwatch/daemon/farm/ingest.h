@@ -31,6 +31,10 @@ using Message = std::variant<storage::FarmScan, storage::FarmEvent, storage::Far
 // naming the topic and the field that is wrong.
 Message parse_message(const std::string& topic_prefix, const std::string& topic, std::string_view payload);
 
+// Writes one parsed message; true when it was new (an offline will always
+// is; an ignored message never).
+bool store_message(storage::FarmDb& db, const Message& message);
+
 struct IngestOptions {
     mqtt::ClientOptions broker;       // client_id and clean_session are set by the ingester
     std::string topic_prefix = "capwatch";

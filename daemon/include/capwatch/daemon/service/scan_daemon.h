@@ -138,6 +138,7 @@ private:
     std::string m_next_scan_at;           // under m_status_mutex
     SelfTestResult m_self_test;           // under m_status_mutex
     int m_stored_failures_in_a_row = 0;   // the processing thread's
+    std::atomic<int> m_scans_in_flight{0}; // captured, not yet stored
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };
 

@@ -9,6 +9,9 @@ add_library(capwatch_storage STATIC
   src/growth_db_outbox.cpp
   src/farm_db.cpp
   src/retention.cpp
+  src/crash_point.cpp
+  src/growth_db_runs.cpp
+  src/export_recovery.cpp
 )
 target_include_directories(capwatch_storage PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(capwatch_storage

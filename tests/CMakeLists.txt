@@ -39,7 +39,7 @@ endfunction()
 
 capwatch_add_test(test_storage
   SOURCES storage/test_yaml_fields.cpp storage/test_capture_set.cpp storage/test_scan_export.cpp
-          storage/test_growth_db.cpp storage/test_outbox.cpp storage/test_retention.cpp
+          storage/test_growth_db.cpp storage/test_outbox.cpp storage/test_retention.cpp storage/test_runs.cpp
   LIBS capwatch::storage nlohmann_json::nlohmann_json SQLite::SQLite3)
 capwatch_add_test(test_pipeline
   SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
@@ -58,7 +58,7 @@ capwatch_add_test(test_daemon
 capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
-          integration/test_daemon.cpp integration/test_http_api.cpp
+          integration/test_daemon.cpp integration/test_http_api.cpp integration/test_crash.cpp
   LIBS capwatch_app SQLite::SQLite3)
 add_dependencies(test_integration capwatch capwatchd)
 

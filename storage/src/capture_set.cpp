@@ -1,4 +1,5 @@
 #include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/crash_point.h"
 
 #include "capwatch/storage/atomic_dir.h"
 #include "image_files.h"
@@ -304,6 +305,7 @@ void CaptureSetWriter::write_scan(const ScanInfo& scan, const std::vector<FrameI
     for (size_t i = 0; i < frames.size(); ++i) {
         write_image_file(staged.path() / scan.frames[i].rgb, frames[i].rgb);
         write_image_file(staged.path() / scan.frames[i].depth, frames[i].depth);
+        crash_point("raw.frame");
     }
     write_text_file(staged.path() / "scan.yaml", scan_yaml(scan));
     if (ground_truth) {
@@ -314,6 +316,7 @@ void CaptureSetWriter::write_scan(const ScanInfo& scan, const std::vector<FrameI
         write_text_file(staged.path() / "gt" / "gt.yaml", gt_yaml(*ground_truth));
     }
     staged.commit();
+    crash_point("raw.done");
 }
 
 } // namespace capwatch::storage

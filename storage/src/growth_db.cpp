@@ -3,6 +3,7 @@
 #include "capwatch/storage/atomic_dir.h"
 #include "capwatch/storage/scan_export.h"
 
+#include "capwatch/storage/crash_point.h"
 #include "sqlite_statement.h"
 
 #include <algorithm>
@@ -149,6 +150,33 @@ const char* const kMigrations[] = {
     );
     INSERT INTO outbox_counters (name, value) VALUES ('sent', 0), ('dropped_scans', 0), ('superseded', 0);
     )sql",
+    // v7: the daemon's runs, so the time it was not running (killed, power
+    // lost, stopped) is a gap with a start and an end; whether the clock was
+    // synchronised when a scan began (a Jetson without an RTC battery boots
+    // with a stale clock until NTP answers).
+    R"sql(
+    ALTER TABLE gaps ADD COLUMN ended_at TEXT;
+    ALTER TABLE gaps ADD COLUMN ended_s REAL;
+    ALTER TABLE scans ADD COLUMN clock_synced INTEGER CHECK (clock_synced IN (0, 1));
+    CREATE TABLE runs (
+      id          INTEGER PRIMARY KEY,
+      started_at  TEXT NOT NULL,
+      started_s   REAL NOT NULL,
+      alive_at    TEXT NOT NULL,
+      alive_s     REAL NOT NULL,
+      stopped_at  TEXT,
+      stopped_s   REAL,
+      version     TEXT NOT NULL
+    );
+    DROP VIEW v1_gaps;
+    CREATE VIEW v1_gaps AS
+      SELECT slot_at, reason, ended_at FROM gaps;
+    DROP VIEW v1_scans;
+    CREATE VIEW v1_scans AS
+      SELECT scan_id, started_at, finished_at, status, reason, frames, caps,
+             pipeline_version, export_dir, clock_synced
+      FROM scans;
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
@@ -245,12 +273,16 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
     try {
         Statement add_scan(db,
                            "INSERT INTO scans (scan_id, started_at, finished_at, started_s, status, reason, frames, "
-                           "timing_json, pipeline_version, config_hash, export_dir) "
-                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                           "timing_json, pipeline_version, config_hash, export_dir, clock_synced) "
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                            m_file);
         add_scan.bind(1, scan.scan_id).bind(2, scan.started_at).bind(3, scan.finished_at).bind(4, scan.started_s);
         add_scan.bind(5, scan.status).bind(6, scan.reason).bind(7, scan.frames).bind(8, scan.timing_json);
         add_scan.bind(9, scan.pipeline_version).bind(10, scan.config_hash).bind(11, scan.export_dir);
+        if (scan.clock_synced)
+            add_scan.bind(12, *scan.clock_synced ? 1 : 0);
+        else
+            add_scan.bind_null(12);
         add_scan.run();
         const int64_t seq = sqlite3_last_insert_rowid(db);
         {
@@ -288,6 +320,7 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
         }
         if (outbox)
             enqueue_outbox(outbox());
+        crash_point("db.before_commit");
         exec("COMMIT");
     } catch (...) {
         sqlite3_exec(db, "ROLLBACK", nullptr, nullptr, nullptr); // nothing of the scan stays
@@ -564,22 +597,6 @@ void GrowthDb::set_max_pages(long pages) {
 std::string GrowthDb::integrity() const {
     Statement s(m_handle->db, "PRAGMA integrity_check", m_file);
     return s.step() ? s.text(0) : "";
-}
-
-void GrowthDb::record_gap(const std::string& slot_at, double slot_s, const std::string& reason) {
-    Statement s(m_handle->db, "INSERT INTO gaps (slot_at, slot_s, reason) VALUES (?, ?, ?)", m_file);
-    s.bind(1, slot_at).bind(2, slot_s).bind(3, reason);
-    s.run();
-}
-
-std::vector<GapRow> GrowthDb::gaps(int last) const {
-    Statement s(m_handle->db,
-                "SELECT * FROM (SELECT slot_at, reason, id FROM gaps ORDER BY id DESC LIMIT ?) ORDER BY 3", m_file);
-    s.bind(1, last > 0 ? static_cast<int64_t>(last) : int64_t(-1));
-    std::vector<GapRow> out;
-    while (s.step())
-        out.push_back({s.text(0), s.text(1)});
-    return out;
 }
 
 namespace {

@@ -1,8 +1,11 @@
 #include "capwatch/storage/retention.h"
 
+#include "capwatch/storage/atomic_dir.h"
 #include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/crash_point.h"
 
 #include <algorithm>
+#include <random>
 #include <cstdio>
 
 namespace capwatch::storage {
@@ -32,12 +35,19 @@ std::vector<ScanFolder> scan_folders(const fs::path& root) {
 }
 
 bool remove_folder(const ScanFolder& f, TierReport& r) {
+    // Out of sight first, in one rename: a process killed halfway through
+    // removing leaves a hidden folder (recover_staging() removes it), never
+    // a scan folder with half its files.
     std::error_code ec;
-    fs::remove_all(f.path, ec);
+    const fs::path doomed = f.path.parent_path() / ("." + f.path.filename().string() + kRemovingMark +
+                                                   std::to_string(std::random_device{}()));
+    fs::rename(f.path, doomed, ec);
     if (ec)
         return false;
+    fs::remove_all(doomed, ec);
     ++r.removed;
     r.removed_bytes += f.bytes;
+    crash_point("retention.remove");
     return true;
 }
 

@@ -1,6 +1,7 @@
 #include "capwatch/storage/scan_export.h"
 
 #include "capwatch/storage/atomic_dir.h"
+#include "capwatch/storage/crash_point.h"
 #include "capwatch/storage/yaml_fields.h"
 #include "image_files.h"
 
@@ -172,15 +173,31 @@ void write_scan_export(const fs::path& root, const ScanExport& scan, const std::
     write_image_file(dir.path() / "labels.png", scan.labels);
     write_image_file(dir.path() / "mosaic.png", scan.mosaic);
     write_image_file(dir.path() / "overlay.jpg", scan.overlay.empty() ? scan.mosaic : scan.overlay);
-    if (before_commit)
+    const auto timed_json = [&] {
+        const double store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        ScanExport timed = scan;
+        timed.set_timing("store", store_ms);
+        timed.set_timing("total", timed.timing("stitch") + timed.timing("segment") + timed.timing("track") + store_ms);
+        return scan_json(timed);
+    };
+    // A two-phase commit with the database as the judge: the staged folder
+    // is whole (scan.json last: its presence says the images beside it are
+    // whole) before the transaction, so a crash after the commit leaves a
+    // folder that recover_exports() moves into place, and a crash before it
+    // one that it removes.
+    write_text_file(dir.path() / "scan.json", timed_json());
+    crash_point("export.staged");
+    if (before_commit) {
         before_commit();
-    const double store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    ScanExport timed = scan;
-    timed.set_timing("store", store_ms);
-    timed.set_timing("total", timed.timing("stitch") + timed.timing("segment") + timed.timing("track") + store_ms);
-    // scan.json last: its presence says the images beside it are whole.
-    write_text_file(dir.path() / "scan.json", scan_json(timed));
+        crash_point("db.committed");
+        // The store time again, now with the transaction in it.
+        write_text_file(dir.path() / "scan.json.new", timed_json());
+        fs::rename(dir.path() / "scan.json.new", dir.path() / "scan.json", ec);
+        if (ec)
+            throw IoError((dir.path() / "scan.json").string() + ": cannot replace: " + ec.message());
+    }
     dir.commit_replacing();
+    crash_point("export.done");
 }
 
 ScanExport read_scan_export(const fs::path& scan_dir, bool with_images) {

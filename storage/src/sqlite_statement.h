@@ -55,6 +55,7 @@ public:
     Statement& bind(int i, const std::vector<uint8_t>& v) {
         return check(sqlite3_bind_blob(m_stmt, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
     }
+    Statement& bind_null(int i) { return check(sqlite3_bind_null(m_stmt, i)); }
     // True while there is a row.
     bool step() {
         const int rc = sqlite3_step(m_stmt);
@@ -81,6 +82,7 @@ public:
         }
         return h;
     }
+    bool is_null(int col) const { return sqlite3_column_type(m_stmt, col) == SQLITE_NULL; }
     int64_t integer(int col) const { return sqlite3_column_int64(m_stmt, col); }
     double real(int col) const { return sqlite3_column_double(m_stmt, col); }
     std::string text(int col) const {

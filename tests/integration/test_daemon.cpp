@@ -8,7 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <regex>
 
-#include "small_rig.h"
+#include "daemon_process.h"
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
@@ -29,153 +29,17 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+using capwatch::testing::Daemon;
+using capwatch::testing::NotifySocket;
+using capwatch::testing::read_file;
 using capwatch::testing::TempDir;
+using capwatch::testing::write_config;
 using Catch::Matchers::Contains;
 namespace fs = std::filesystem;
 
 namespace {
 
-// The small camera, a fast simulated GRBL and a bed that grows 200x.
-const std::string kRig = capwatch::testing::small_camera_yaml() + R"(rail:
-  sim_speedup: 50.0
-  settle_s: 0.0
-light:
-  warmup_s: 0.0
-simulator:
-  bed_time_scale: 200.0
-  start_h: 36.0
-api:
-  port: 0
-)";
-
-// A datagram socket standing in for systemd's notification socket. A
-// thread reads it at once, as systemd does: a full queue would block the
-// sender.
-class NotifySocket {
-public:
-    explicit NotifySocket(const fs::path& path) : m_path(path) {
-        m_fd = ::socket(AF_UNIX, SOCK_DGRAM | SOCK_CLOEXEC, 0);
-        REQUIRE(m_fd >= 0);
-        sockaddr_un a{};
-        a.sun_family = AF_UNIX;
-        REQUIRE(path.string().size() < sizeof a.sun_path);
-        std::snprintf(a.sun_path, sizeof a.sun_path, "%s", path.c_str());
-        REQUIRE(::bind(m_fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0);
-        timeval tv{0, 100000};
-        ::setsockopt(m_fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-        m_reader = std::thread([this] {
-            char buf[4096];
-            while (!m_quit) {
-                const ssize_t n = ::recv(m_fd, buf, sizeof buf, 0);
-                if (n > 0) {
-                    const std::lock_guard lock(m_mutex);
-                    m_messages.emplace_back(buf, static_cast<size_t>(n));
-                    m_received.push_back(std::chrono::steady_clock::now());
-                }
-            }
-        });
-    }
-    ~NotifySocket() {
-        m_quit = true;
-        m_reader.join();
-        ::close(m_fd);
-    }
-    // Every message received so far, in order.
-    std::vector<std::string> drain() {
-        const std::lock_guard lock(m_mutex);
-        return m_messages;
-    }
-    // Waits until a message containing `text` came, or `timeout` passed.
-    bool wait_for(const std::string& text, std::chrono::seconds timeout) {
-        const auto end = std::chrono::steady_clock::now() + timeout;
-        while (std::chrono::steady_clock::now() < end) {
-            for (const auto& m : drain())
-                if (m.find(text) != std::string::npos)
-                    return true;
-            std::this_thread::sleep_for(std::chrono::milliseconds(50));
-        }
-        return false;
-    }
-    const fs::path& path() const { return m_path; }
-    // When each message containing `text` came, in seconds since the first message.
-    std::vector<double> seconds_of(const std::string& text) {
-        const std::lock_guard lock(m_mutex);
-        std::vector<double> out;
-        for (size_t i = 0; i < m_messages.size(); ++i)
-            if (m_messages[i].find(text) != std::string::npos)
-                out.push_back(std::chrono::duration<double>(m_received[i] - m_received.front()).count());
-        return out;
-    }
-
-private:
-    fs::path m_path;
-    int m_fd = -1;
-    std::atomic<bool> m_quit{false};
-    std::mutex m_mutex;
-    std::vector<std::string> m_messages;
-    std::vector<std::chrono::steady_clock::time_point> m_received;
-    std::thread m_reader;
-};
-
-struct Daemon {
-    pid_t pid = -1;
-    Daemon(const std::vector<std::string>& args, const fs::path& notify, const fs::path& log, bool watchdog) {
-        pid = ::fork();
-        REQUIRE(pid >= 0);
-        if (pid == 0) {
-            ::setenv("NOTIFY_SOCKET", notify.c_str(), 1);
-            if (watchdog)
-                ::setenv("WATCHDOG_USEC", "1000000", 1);
-            const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-            ::dup2(fd, 1);
-            ::dup2(fd, 2);
-            std::vector<char*> argv;
-            std::string exe = CAPWATCH_DAEMON;
-            argv.push_back(exe.data());
-            std::vector<std::string> copy = args;
-            for (auto& a : copy)
-                argv.push_back(a.data());
-            argv.push_back(nullptr);
-            ::execv(exe.c_str(), argv.data());
-            ::_exit(127);
-        }
-    }
-    // The exit code, or -1 if it did not exit within `timeout`.
-    int wait(std::chrono::seconds timeout) {
-        const auto end = std::chrono::steady_clock::now() + timeout;
-        while (std::chrono::steady_clock::now() < end) {
-            int status = 0;
-            if (::waitpid(pid, &status, WNOHANG) == pid) {
-                pid = -1;
-                return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-            }
-            std::this_thread::sleep_for(std::chrono::milliseconds(50));
-        }
-        return -1;
-    }
-    ~Daemon() {
-        if (pid > 0) {
-            ::kill(pid, SIGKILL);
-            ::waitpid(pid, nullptr, 0);
-        }
-    }
-};
-
-std::string read_file(const fs::path& p) {
-    std::ifstream in(p);
-    std::stringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
-
-// Writes `body` and a storage section keeping the state in <dir>/<state>,
-// with `storage_lines` (indented) added to it.
-fs::path write_config(const fs::path& dir, const std::string& name, const std::string& body,
-                      const std::string& state = "state", const std::string& storage_lines = "") {
-    const fs::path file = dir / name;
-    std::ofstream(file) << body << "storage:\n  state_dir: '" << (dir / state).string() << "'\n" << storage_lines;
-    return file;
-}
+const std::string kRig = capwatch::testing::daemon_rig_yaml();
 
 // The API port capwatchd logged when it started (the configs ask for any free one).
 int api_port(const fs::path& log) {

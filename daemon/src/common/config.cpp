@@ -245,7 +245,8 @@ Config parse_config(const std::string& text, const std::string& source_name) {
     if (auto m = root.optional_map("simulator"))
         c.simulator = parse_simulator(*m);
     if (auto m = root.optional_map("schedule")) {
-        c.schedule.interval_min = m->number("interval_min", 0.05, 1440.0, c.schedule.interval_min);
+        // Down to 0.6 s, so the simulator can run scans back to back in tests.
+        c.schedule.interval_min = m->number("interval_min", 0.01, 1440.0, c.schedule.interval_min);
         c.schedule.reinit_after_failures = m->integer("reinit_after_failures", 1, 1000, c.schedule.reinit_after_failures);
         c.schedule.processing_stall_s = m->number("processing_stall_s", 0.0, 86400.0, c.schedule.processing_stall_s);
         m->reject_unknown_keys();

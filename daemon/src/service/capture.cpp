@@ -1,5 +1,7 @@
 #include "capwatch/daemon/service/capture.h"
 
+#include "capwatch/storage/crash_point.h"
+
 #include <chrono>
 #include <cstdio>
 #include <optional>
@@ -100,6 +102,7 @@ CaptureOutcome capture_scan(drivers::Rail& rail, drivers::Camera& camera, driver
                 f.frame = camera.grab(r.stop_mm(stop), timeout);
                 f.rail_mm = r.stop_mm(stop);
                 out.frames.push_back(std::move(f));
+                storage::crash_point("capture.frame");
                 step = ++stop < r.stops ? CaptureStep::Move : CaptureStep::Park;
                 break;
             }

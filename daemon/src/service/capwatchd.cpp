@@ -153,6 +153,7 @@ int main(int argc, char** argv) {
         } catch (const std::exception& e) {
             spdlog::error("start-up: {}", e.what());
             notify.status(std::string("start-up failed: ") + e.what());
+            daemon->end_run();
             return 1;
         }
         spdlog::info("api: http://{}:{}/api/v1/status", config.api.bind, api->port());
@@ -166,6 +167,7 @@ int main(int argc, char** argv) {
     if (!test.ok) {
         // No READY: systemd sees the start fail and restarts within its limits.
         notify.status(test.summary());
+        daemon->end_run(); // it stopped on purpose: the next start says so
         return 1;
     }
 
@@ -176,7 +178,7 @@ int main(int argc, char** argv) {
     daemon->set_next_scan_at(next_s);
     board.set("processing", {{"thread_nice", daemon->processing_nice()}, {"queue_capacity", daemon->processing_queue_capacity()}});
     board.set("hardware", {{"rail", config.rail.backend}, {"camera", config.camera.backend}, {"light", config.light.backend}});
-    spdlog::info("capwatchd ready: a scan every {:.1f} min, the first at {}", config.schedule.interval_min,
+    spdlog::info("capwatchd ready: a scan every {:g} min, the first at {}", config.schedule.interval_min,
                  app::utc_text(next_s));
 
     int done = 0;
@@ -190,6 +192,7 @@ int main(int argc, char** argv) {
                 break;
             std::this_thread::sleep_for(std::chrono::duration<double>(std::min(left, 0.5)));
             daemon->watchdog();
+            daemon->heartbeat();
             const double wall1 = app::wall_clock_s(), steady1 = steady_now();
             if (app::wall_clock_jumped(wall0, steady0, wall1, steady1)) {
                 spdlog::warn("the wall clock jumped by {:.0f} s; the next slot follows the new time",
@@ -226,6 +229,7 @@ int main(int argc, char** argv) {
     // What was captured is processed and stored before the database closes
     // (at most the queue's two scans plus one running: seconds on the Jetson).
     daemon->drain();
+    daemon->end_run();
     spdlog::info("capwatchd stops after {} scan(s)", done);
     return 0;
 }

@@ -5,7 +5,9 @@
 #include "capwatch/daemon/common/scan_store.h"
 #include "capwatch/daemon/common/time_text.h"
 #include "capwatch/daemon/mqtt/messages.h"
+#include "capwatch/storage/atomic_dir.h"
 #include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/crash_point.h"
 #include "capwatch/storage/retention.h"
 
 #include <spdlog/spdlog.h>
@@ -26,6 +28,36 @@ storage::GrowthDb open_db(const Config& c) {
     std::error_code ec;
     fs::create_directories(c.storage.state_dir, ec);
     return storage::GrowthDb::open(c.storage.db_file());
+}
+
+double steady_s() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+storage::Instant now_instant() {
+    const double s = wall_clock_s();
+    return {s, utc_text(s)};
+}
+
+// What a killed daemon left half written beside the database: an export
+// whose transaction committed is finished, anything else removed, before
+// the first scan writes there.
+void recover_files(const Config& c, const storage::GrowthDb& db) {
+    std::error_code ec;
+    const auto log = [](const std::string& what, const storage::StagingRecovery& r) {
+        if (const std::string line = r.summary(); !line.empty())
+            spdlog::warn("recovery: {}: {}", what, line);
+    };
+    if (fs::is_directory(c.storage.export_root(), ec))
+        log("exports", storage::recover_staging(c.storage.export_root(), [&](const std::string& id, const fs::path& dir) {
+                return storage::is_scan_id(id) && fs::is_regular_file(dir / "scan.json") && db.has_scan(id);
+            }));
+    // Raw frames are written after the store: an unfinished folder is only
+    // removed (the scan is in the database; its raw frames were a keepsake).
+    if (fs::is_directory(c.storage.raw_root() / "scans", ec))
+        log("raw frames", storage::recover_staging(c.storage.raw_root() / "scans", {}));
+    if (fs::is_directory(c.storage.raw_root(), ec))
+        log("raw capture set", storage::recover_staging(c.storage.raw_root(), {}));
 }
 
 drivers::RailLog rail_log() {
@@ -97,6 +129,13 @@ ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool
       m_hw(std::make_unique<Hardware>(m_config, rail_log())),
       m_tracker(restored_tracker(m_db, pipeline::TrackConfig{})), m_on_done(std::move(on_done)),
       m_next_seq(m_db.next_scan_number()) {
+    recover_files(m_config, m_db);
+    const storage::RunStart run = m_db.begin_run(now_instant(), CAPWATCH_VERSION);
+    m_run_id = run.run_id;
+    m_alive_marked_s = steady_s();
+    if (run.downtime)
+        spdlog::warn("not running from {} to {} ({:.0f} s): {}", run.downtime->slot_at, run.downtime->ended_at,
+                     run.downtime->ended_s - run.downtime->slot_s, run.downtime->reason);
     if (m_config.mqtt.enabled) {
         m_db.set_outbox_budget(static_cast<long long>(m_config.mqtt.outbox_max_mb * 1e6));
         m_mqtt = std::make_unique<mqtt::OutboxPublisher>(m_config.mqtt, m_config.storage.db_file(), CAPWATCH_VERSION);
@@ -238,6 +277,31 @@ double ScanDaemon::bed_clock_s(double wall_s) const {
 
 void ScanDaemon::drain() { m_worker.drain(); }
 
+void ScanDaemon::heartbeat() {
+    const double now_s = steady_s();
+    if (now_s - m_alive_marked_s < kAliveEvery_s || m_scans_in_flight.load() > 0 || m_worker.queued() > 0)
+        return;
+    m_alive_marked_s = now_s;
+    m_worker.submit([this] {
+        try {
+            m_db.mark_alive(m_run_id, now_instant());
+        } catch (const std::exception& e) {
+            spdlog::warn("run not marked alive: {}", e.what());
+        }
+    });
+}
+
+void ScanDaemon::end_run() {
+    m_worker.submit([this] {
+        try {
+            m_db.end_run(m_run_id, now_instant());
+        } catch (const std::exception& e) {
+            spdlog::warn("clean stop not recorded: {}", e.what());
+        }
+    });
+    m_worker.drain();
+}
+
 Activity ScanDaemon::activity() const {
     const std::lock_guard lock(m_activity_mutex);
     return m_activity;
@@ -340,6 +404,11 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                 }
             }
             set_activity(&Activity::processing, "");
+            try {
+                m_db.mark_alive(m_run_id, now_instant());
+            } catch (const std::exception& e) {
+                spdlog::warn("run not marked alive: {}", e.what());
+            }
             m_stored_failures_in_a_row = sum.status == "failed" ? m_stored_failures_in_a_row + 1 : 0;
             --m_scans_in_flight; // before the refresh reads the next slot (set_next_scan_at)
             if (m_mqtt) {
@@ -368,6 +437,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
 
 void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
                          const std::string& captured_at, ScanSummary& sum) {
+    storage::crash_point("process.start");
     std::vector<storage::FrameImages> images;
     for (const CapturedFrame& f : cap.frames)
         images.push_back({f.frame->bgr, f.frame->depth});

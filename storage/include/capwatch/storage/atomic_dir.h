@@ -9,6 +9,7 @@
 #include <opencv2/core.hpp>
 
 #include <filesystem>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -55,6 +56,27 @@ private:
     std::filesystem::path m_staging;
     bool m_committed = false;
 };
+
+// A folder being removed is first renamed ".<name>.removing-<n>".
+inline constexpr const char* kRemovingMark = ".removing-";
+
+// What a process killed mid-write (SIGKILL, a power cut) left in `parent`:
+// StagedDir and StagedOutput folders never committed or cleaned up.
+struct StagingRecovery {
+    std::vector<std::string> completed; // staged folders moved into place
+    std::vector<std::string> restored;  // previous versions moved back
+    size_t removed = 0;                 // staging folders removed
+    std::string summary() const;        // empty when there was nothing to do
+};
+// `complete(name, staged)` says whether the staged folder for final folder
+// `name` holds a whole, committed result: then it is moved into place when
+// that place is empty. Every other staging folder is removed; a previous
+// version that commit_replacing() had moved aside goes back when its place
+// is empty. A folder left half removed is removed. Call it before anything
+// else writes in `parent`.
+StagingRecovery recover_staging(
+    const std::filesystem::path& parent,
+    const std::function<bool(const std::string& name, const std::filesystem::path& staged)>& complete);
 
 // Plain writes that throw IoError naming the file.
 void write_text_file(const std::filesystem::path& file, const std::string& text);

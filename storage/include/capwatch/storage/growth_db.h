@@ -44,7 +44,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 6;
+inline constexpr int kGrowthDbVersion = 7;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -58,6 +58,9 @@ struct ScanRecord {
     std::string pipeline_version;
     std::string config_hash;
     std::string export_dir;       // where its scan export was written
+    // Whether the system clock was synchronised (NTP) when the scan began;
+    // empty when the daemon could not tell.
+    std::optional<bool> clock_synced;
 };
 
 struct ObservationRecord {
@@ -113,8 +116,30 @@ struct ScanRow {
     std::string timing_json;
 };
 
+// Time that was not scanned, and why: one slot (ended_at empty), or a span
+// such as the daemon not running, from its last sign of life to its
+// restart.
 struct GapRow {
     std::string slot_at, reason;
+    double slot_s = 0;
+    std::string ended_at;
+    double ended_s = 0; // slot_s when ended_at is empty
+};
+
+// A moment as the database keeps it: seconds since the epoch for
+// arithmetic, ISO 8601 UTC for people.
+struct Instant {
+    double s = 0;
+    std::string at;
+};
+
+// One start of capwatchd, as the database records it (begin_run).
+struct RunStart {
+    int64_t run_id = 0;
+    // The gap since the previous run's last sign of life, when there was a
+    // previous run; stored with the reason "daemon not running".
+    std::optional<GapRow> downtime;
+    bool previous_stopped_cleanly = false;
 };
 
 // One boot self-test of capwatchd.
@@ -204,7 +229,17 @@ public:
     long observation_count() const;
     // A schedule slot that was not scanned, and why.
     void record_gap(const std::string& slot_at, double slot_s, const std::string& reason);
+    void record_gap(const GapRow& gap);
     std::vector<GapRow> gaps(int last = 0) const;  // all when 0, newest last
+    // capwatchd started `at`: a run is
+    // recorded and, in the same transaction, the time since the previous
+    // run's last sign of life as a gap "daemon not running". A clock behind
+    // that sign of life (a Jetson booted without its RTC battery) ends the
+    // gap where it began, never before.
+    RunStart begin_run(const Instant& at, const std::string& version);
+    // Signs of life, so a run that is killed ends where it was last seen.
+    void mark_alive(int64_t run_id, const Instant& at);
+    void end_run(int64_t run_id, const Instant& at); // a clean stop
     void record_self_test(const SelfTestRow& row);
     std::vector<SelfTestRow> self_tests(int last = 0) const; // all when 0, newest last
     // The first and the last scan's start (seconds since the epoch); empty

@@ -80,6 +80,12 @@ public:
     void record_gap(double slot_s, const std::string& reason);
     // Waits until every captured scan is stored.
     void drain();
+    // A sign of life for the database, at most every kAliveEvery_s and
+    // only while processing is idle (it never waits for the queue), so a
+    // killed daemon's downtime starts where it was last seen.
+    void heartbeat();
+    // A clean stop, after drain(): the next start's gap begins here.
+    void end_run();
     // A watchdog ping, held back while processing is stuck: a scan that
     // takes longer than two intervals (at least a minute) to process.
     void watchdog();
@@ -114,6 +120,7 @@ private:
     void keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
                     const std::vector<storage::FrameImages>& frames);
 
+    static constexpr double kAliveEvery_s = 30.0;
     Config m_config;
     Notifier& m_notify;
     const std::atomic<bool>& m_stop;
@@ -139,6 +146,8 @@ private:
     SelfTestResult m_self_test;           // under m_status_mutex
     int m_stored_failures_in_a_row = 0;   // the processing thread's
     std::atomic<int> m_scans_in_flight{0}; // captured, not yet stored
+    int64_t m_run_id = 0;
+    double m_alive_marked_s = 0;           // steady clock, the scan loop's
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };
 

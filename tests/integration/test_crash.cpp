@@ -1,0 +1,238 @@
+// Crash consistency: capwatchd killed with SIGKILL at every named crash
+// point (capwatch/storage/crash_point.h) across capture, processing, store,
+// export, raw frames and retention, and at random moments, then started
+// again. After every kill the database and the files beside it must be
+// whole, and every restart must record the time the daemon was down.
+#include "capwatch/daemon/common/time_text.h"
+#include "capwatch/storage/capture_set.h"
+#include "capwatch/storage/growth_db.h"
+#include "capwatch/storage/scan_export.h"
+
+#include "daemon_process.h"
+#include "temp_dir.h"
+
+#include <catch2/catch.hpp>
+#include <sqlite3.h>
+
+#include <map>
+#include <random>
+#include <set>
+
+using capwatch::testing::Daemon;
+using capwatch::testing::read_file;
+using capwatch::testing::TempDir;
+using capwatch::testing::write_config;
+using Catch::Matchers::StartsWith;
+namespace fs = std::filesystem;
+namespace storage = capwatch::storage;
+
+namespace {
+
+double wall_now() { return capwatch::app::wall_clock_s(); }
+
+// One integer from the database, read through its own connection.
+long long query_int(const fs::path& db, const std::string& sql) {
+    sqlite3* h = nullptr;
+    REQUIRE(sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK);
+    sqlite3_stmt* st = nullptr;
+    REQUIRE(sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr) == SQLITE_OK);
+    REQUIRE(sqlite3_step(st) == SQLITE_ROW);
+    const long long v = sqlite3_column_int64(st, 0);
+    sqlite3_finalize(st);
+    sqlite3_close(h);
+    return v;
+}
+
+struct Run {
+    double started_s = 0, ended_s = 0; // wall clock, as the test saw them
+    bool recorded = true;              // false: killed before its start was committed
+};
+
+// Everything that must hold after a kill. `before_run` are the scans that
+// runs before the killed one stored: the restart must have put their exports
+// in place.
+void check_after_kill(const fs::path& state, const std::set<std::string>& before_run, const std::string& what) {
+    INFO(what);
+    const fs::path db_file = state / "growth.db";
+    if (!fs::exists(db_file))
+        return; // killed before the database was made
+    const auto db = storage::GrowthDb::open(db_file, true);
+    REQUIRE(db.integrity() == "ok");
+    // Scan ids and start times never go backwards.
+    const auto scans = db.scans();
+    for (size_t i = 1; i < scans.size(); ++i) {
+        INFO(scans[i - 1].scan_id << " " << scans[i - 1].started_at << " then " << scans[i].scan_id << " "
+                                  << scans[i].started_at);
+        CHECK(scans[i].scan_id > scans[i - 1].scan_id);
+        CHECK(capwatch::app::parse_utc(scans[i].started_at) >= capwatch::app::parse_utc(scans[i - 1].started_at));
+    }
+    // All or nothing in the database: each scan row has exactly the
+    // observations it counts, and a stored scan has all its frames.
+    CHECK(query_int(db_file, "SELECT count(*) FROM scans s WHERE s.caps != "
+                             "(SELECT count(*) FROM observations o WHERE o.scan = s.seq)") == 0);
+    std::map<std::string, storage::ScanRow> stored;
+    for (const auto& s : scans) {
+        if (s.status == "failed")
+            continue;
+        CHECK(s.frames == 17);
+        CHECK(s.mushrooms > 0);
+        stored[s.scan_id] = s;
+    }
+    // All or nothing in the exports: a folder in place is whole and agrees
+    // with its row; the runs before this one left nothing unfinished.
+    const fs::path exports = state / "exports";
+    std::set<std::string> in_place;
+    if (fs::is_directory(exports))
+        for (const auto& e : fs::directory_iterator(exports)) {
+            const std::string name = e.path().filename().string();
+            if (name[0] == '.')
+                continue; // this run's unfinished work, for the next start
+            INFO("export " << name);
+            REQUIRE(stored.count(name) == 1);
+            const storage::ScanExport ex = storage::read_scan_export(e.path(), false);
+            CHECK(ex.scan_id == name);
+            CHECK(static_cast<int>(ex.mushrooms.size()) == stored[name].mushrooms);
+            in_place.insert(name);
+        }
+    for (const auto& id : before_run) {
+        INFO("scan " << id << " was stored before the last start");
+        CHECK(in_place.count(id) == 1);
+    }
+    // Raw frames: what is in place reads back whole.
+    if (fs::exists(state / "raw" / "capture.yaml")) {
+        const auto raw = storage::CaptureSet::open(state / "raw");
+        for (const auto& id : raw.scan_ids()) {
+            INFO("raw scan " << id);
+            CHECK(stored.count(id) == 1);
+            const auto scan = raw.read_scan(id);
+            CHECK(scan.frames.size() == 17);
+            CHECK_FALSE(raw.load_frame(scan, 16).depth.empty());
+        }
+    }
+}
+
+std::set<std::string> stored_ids(const fs::path& state) {
+    std::set<std::string> out;
+    if (!fs::exists(state / "growth.db"))
+        return out;
+    for (const auto& s : storage::GrowthDb::open(state / "growth.db", true).scans())
+        if (s.status != "failed")
+            out.insert(s.scan_id);
+    return out;
+}
+
+} // namespace
+
+TEST_CASE("capwatchd killed at 51 crash points and 10 random moments: after each restart the database and files are "
+          "whole, and the downtime is a gap",
+          "[cli][daemon][crash]") {
+    TempDir dir("crash");
+    std::string rig = capwatch::testing::daemon_rig_yaml();
+    // The bed clock is the wall clock here, so gaps and scans share one.
+    rig.replace(rig.find("bed_time_scale: 200.0"), 21, "bed_time_scale: 1.0");
+    rig.replace(rig.find("sim_speedup: 50.0"), 17, "sim_speedup: 200.0");
+    // Raw frames kept and held to their newest folder, so retention removes
+    // one every scan; exports kept whole, so each can be checked. Slots of
+    // 0.6 s: the scans run back to back.
+    const fs::path cfg = write_config(dir.path(), "rig.yaml", rig + "schedule:\n  interval_min: 0.01\n", "state",
+                                      "  raw_frames:\n    keep: true\n    max_mb: 0.001\n");
+    const fs::path state = dir / "state";
+
+    struct Point {
+        std::string name;
+        int nth;
+    };
+    std::vector<Point> points;
+    // Each within the 8 scans a run may take; spread over the first scans.
+    for (const int n : {1, 3, 5, 7, 9, 11, 13, 15, 17, 18, 26, 34})
+        points.push_back({"capture.frame", n});
+    for (const char* name : {"process.start", "export.staged", "db.before_commit", "db.committed", "export.done",
+                             "raw.done"})
+        for (const int n : {1, 2, 3, 4})
+            points.push_back({name, n});
+    for (const int n : {1, 5, 10, 17, 20, 25, 34, 40})
+        points.push_back({"raw.frame", n});
+    for (const int n : {1, 2, 3, 4, 5, 6})
+        points.push_back({"retention.remove", n});
+    points.push_back({"run.begin", 1});
+    REQUIRE(points.size() == 51);
+
+    std::vector<Run> runs;
+    for (size_t i = 0; i < points.size(); ++i) {
+        const Point& p = points[i];
+        const std::string what = p.name + ":" + std::to_string(p.nth);
+        const std::set<std::string> before = stored_ids(state);
+        const fs::path log = dir / "log.txt";
+        Run run;
+        run.started_s = wall_now();
+        Daemon d({"--config", cfg.string(), "--cycles", "8"}, "", log, false, {{"CAPWATCH_CRASH_AT", what}});
+        const int rc = d.wait(std::chrono::seconds(180));
+        run.ended_s = wall_now();
+        run.recorded = p.name != "run.begin";
+        runs.push_back(run);
+        INFO("crash point " << what << "\n" << read_file(log));
+        REQUIRE(rc == 128 + SIGKILL); // the point was reached
+        check_after_kill(state, before, what);
+    }
+    std::mt19937 rng(20261217);
+    std::uniform_int_distribution<int> delay_ms(1500, 7000);
+    for (int k = 0; k < 10; ++k) {
+        const int ms = delay_ms(rng);
+        const std::set<std::string> before = stored_ids(state);
+        Run run;
+        run.started_s = wall_now();
+        // More scans than the delay allows: the kill lands mid-run, not in a clean stop.
+        Daemon d({"--config", cfg.string(), "--cycles", "100"}, "", dir / "log.txt", false);
+        std::this_thread::sleep_for(std::chrono::milliseconds(ms));
+        ::kill(d.pid, SIGKILL);
+        const int rc = d.wait(std::chrono::seconds(30));
+        run.ended_s = wall_now();
+        runs.push_back(run);
+        INFO("killed after " << ms << " ms\n" << read_file(dir / "log.txt"));
+        REQUIRE(rc == 128 + SIGKILL);
+        check_after_kill(state, before, "random kill after " + std::to_string(ms) + " ms");
+    }
+    // A last run to its end: it finishes what the last kill left, and stops cleanly.
+    const std::set<std::string> before = stored_ids(state);
+    Run last;
+    last.started_s = wall_now();
+    Daemon d({"--config", cfg.string(), "--cycles", "2"}, "", dir / "log.txt", false);
+    const int rc = d.wait(std::chrono::seconds(120));
+    last.ended_s = wall_now();
+    runs.push_back(last);
+    INFO(read_file(dir / "log.txt"));
+    REQUIRE(rc == 0);
+    check_after_kill(state, before, "the last, clean run");
+    for (const auto& e : fs::directory_iterator(state / "exports"))
+        CHECK(e.path().filename().string()[0] != '.'); // nothing unfinished is left
+    for (const auto& e : fs::directory_iterator(state / "raw" / "scans"))
+        CHECK(e.path().filename().string()[0] != '.');
+
+    // Each start after the first recorded the downtime before it, from the
+    // killed run's last sign of life to the start.
+    std::vector<Run> recorded;
+    for (const Run& r : runs)
+        if (r.recorded)
+            recorded.push_back(r);
+    const auto db = storage::GrowthDb::open(state / "growth.db", true);
+    std::vector<storage::GapRow> downtime;
+    for (const auto& g : db.gaps())
+        if (g.reason.rfind("daemon not running", 0) == 0)
+            downtime.push_back(g);
+    REQUIRE(query_int(state / "growth.db", "SELECT count(*) FROM runs") == static_cast<long long>(recorded.size()));
+    REQUIRE(downtime.size() == recorded.size() - 1);
+    for (size_t k = 0; k < downtime.size(); ++k) {
+        const storage::GapRow& g = downtime[k];
+        INFO("downtime " << k << ": " << g.slot_at << " to " << g.ended_at << ", " << g.reason);
+        CHECK_THAT(g.reason, StartsWith("daemon not running (no clean stop"));
+        CHECK_FALSE(g.ended_at.empty());
+        // It starts inside the killed run and ends at the next start.
+        CHECK(g.slot_s >= recorded[k].started_s - 1.0);
+        CHECK(g.slot_s <= recorded[k].ended_s + 0.01);
+        CHECK(g.ended_s >= recorded[k + 1].started_s - 0.01);
+        CHECK(g.ended_s <= recorded[k + 1].ended_s);
+        CHECK(g.ended_s >= g.slot_s);
+    }
+    // Scans went on across the kills.
+    CHECK(db.scans().size() >= 20);
+}

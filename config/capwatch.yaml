@@ -103,6 +103,7 @@ schedule:
 storage:
   state_dir: /var/lib/capwatch
   min_free_mb: 500.0          # the boot self-test fails below it; retention keeps above it
+  reserve_mb: 2.0             # held back so a full disk can still record the failed scan
   raw_frames:                 # each scan's frames, for re-processing after an upgrade or a bad day
     keep: true
     max_age_h: 24.0           # about 40 MB a scan, 5.7 GB a day: a day at most

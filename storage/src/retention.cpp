@@ -5,6 +5,9 @@
 #include "capwatch/storage/crash_point.h"
 
 #include <algorithm>
+#include <vector>
+
+#include <unistd.h>
 #include <random>
 #include <cstdio>
 
@@ -114,6 +117,53 @@ RetentionReport apply_retention(const std::vector<RetentionTier>& tiers, fs::fil
                 report.tiers[t].kept_bytes += f.bytes;
             }
     return report;
+}
+
+DiskReserve::DiskReserve(fs::path file, std::uintmax_t bytes) : m_file(std::move(file)), m_bytes(bytes) {}
+
+bool DiskReserve::held() const {
+    std::error_code ec;
+    return m_bytes > 0 && fs::file_size(m_file, ec) == m_bytes && !ec;
+}
+
+bool DiskReserve::ensure(double free_bytes, double min_free_bytes) {
+    if (m_bytes == 0 || held())
+        return m_bytes > 0;
+    if (free_bytes < min_free_bytes + 2.0 * static_cast<double>(m_bytes))
+        return false;
+    // Written, not fallocate()d: tmpfs and some FUSE file systems refuse or
+    // fake the latter, and a sparse file would reserve nothing.
+    const fs::path part = m_file.string() + ".part";
+    {
+        std::FILE* f = std::fopen(part.c_str(), "wb");
+        if (!f)
+            return false;
+        const std::vector<char> zeros(1 << 16, 0);
+        bool ok = true;
+        for (std::uintmax_t left = m_bytes; ok && left > 0;) {
+            const size_t n = static_cast<size_t>(std::min<std::uintmax_t>(left, zeros.size()));
+            ok = std::fwrite(zeros.data(), 1, n, f) == n;
+            left -= n;
+        }
+        ok = std::fflush(f) == 0 && ::fsync(::fileno(f)) == 0 && ok;
+        ok = std::fclose(f) == 0 && ok;
+        std::error_code ec;
+        if (!ok) {
+            fs::remove(part, ec);
+            return false;
+        }
+        fs::rename(part, m_file, ec);
+        if (ec) {
+            fs::remove(part, ec);
+            return false;
+        }
+    }
+    return true;
+}
+
+bool DiskReserve::release() {
+    std::error_code ec;
+    return fs::remove(m_file, ec);
 }
 
 std::string RetentionReport::summary() const {

@@ -32,6 +32,8 @@ inline constexpr int kBusyTimeoutMs = 5000;
     if (code == SQLITE_BUSY || code == SQLITE_LOCKED)
         throw DbLocked(file.string() + ": locked by another process for over " + std::to_string(kBusyTimeoutMs / 1000) +
                        " s (" + text + "); is another capwatchd or a sqlite3 shell holding it?");
+    if (code == SQLITE_FULL)
+        throw DbFull(file.string() + ": " + text);
     throw DbError(file.string() + ": " + text);
 }
 

@@ -254,6 +254,7 @@ Config parse_config(const std::string& text, const std::string& source_name) {
     if (auto m = root.optional_map("storage")) {
         c.storage.state_dir = m->string("state_dir", c.storage.state_dir.string());
         c.storage.min_free_mb = m->number("min_free_mb", 0.0, 1e7, c.storage.min_free_mb);
+        c.storage.reserve_mb = m->number("reserve_mb", 0.0, 1000.0, c.storage.reserve_mb);
         const auto tier = [](const YamlMap& t, RetentionConfig r) {
             r.max_age_h = t.number("max_age_h", 0.0, 1e6, r.max_age_h);
             r.max_mb = t.number("max_mb", 0.0, 1e9, r.max_mb);

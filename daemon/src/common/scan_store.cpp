@@ -86,7 +86,7 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
     for (const auto& [name, ms] : p.exported.timing_ms)
         timing[name] = ms;
     rec.timing_json = timing.dump();
-    rec.export_dir = (export_root / info.scan_id).string();
+    rec.export_dir = export_root.empty() ? "" : (export_root / info.scan_id).string();
 
     const ReadinessRule rule;
     std::vector<storage::ObservationRecord> obs;
@@ -117,6 +117,10 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
     // scan.json: the export's store time covers both. Once the database
     // holds the scan, a failed scan.json is a missing picture, not a lost
     // scan.
+    if (export_root.empty()) {
+        db.store_scan(rec, obs, events, states, outbox_of(db, config, rec, events));
+        return obs.size();
+    }
     bool stored = false;
     try {
         storage::write_scan_export(export_root, p.exported, [&] {

@@ -326,7 +326,9 @@ struct ApiServer::Impl {
                        const auto rows = db().gaps(limit); // newest last
                        Json list = Json::array();
                        for (auto it = rows.rbegin(); it != rows.rend(); ++it)
-                           list.push_back({{"slot_at", it->slot_at}, {"reason", it->reason}});
+                           list.push_back({{"slot_at", it->slot_at},
+                                           {"ended_at", it->ended_at.empty() ? Json(nullptr) : Json(it->ended_at)},
+                                           {"reason", it->reason}});
                        send_json(res, list);
                    }));
 

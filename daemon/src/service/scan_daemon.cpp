@@ -128,8 +128,12 @@ ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool
     : m_config(std::move(config)), m_notify(notifier), m_stop(stop_requested), m_db(open_db(m_config)),
       m_hw(std::make_unique<Hardware>(m_config, rail_log())),
       m_tracker(restored_tracker(m_db, pipeline::TrackConfig{})), m_on_done(std::move(on_done)),
-      m_next_seq(m_db.next_scan_number()) {
+      m_next_seq(m_db.next_scan_number()),
+      m_reserve(m_config.storage.state_dir / "reserve", static_cast<std::uintmax_t>(m_config.storage.reserve_mb * 1e6)) {
     recover_files(m_config, m_db);
+    if (m_reserve.bytes() > 0 && !m_reserve.ensure(free_bytes(m_config.storage.state_dir), m_config.storage.min_free_mb * 1e6))
+        spdlog::warn("storage: no room for the {:.1f} MB reserve in {}", m_config.storage.reserve_mb,
+                     m_config.storage.state_dir.string());
     const storage::RunStart run = m_db.begin_run(now_instant(), CAPWATCH_VERSION);
     m_run_id = run.run_id;
     m_alive_marked_s = steady_s();
@@ -389,7 +393,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
             sum.frames = cap.frames.size();
             set_activity(&Activity::processing, "scan " + sum.scan_id + ": stitch, segment, track");
             try {
-                process(config, std::move(info), std::move(cap), captured_at, sum);
+                process(config, info, std::move(cap), captured_at, sum);
                 sum.failed_stage.clear();
             } catch (const std::exception& e) {
                 // Not stored (the database locked for 15 s, a full disk): the
@@ -397,6 +401,12 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                 // `sum` keeps what the stages before the failure did.
                 sum.status = "failed";
                 sum.reason = std::string("not stored: ") + e.what();
+                // Locked: another writer holds the database, and a row of our
+                // own would wait for it again.
+                if (!dynamic_cast<const storage::DbLocked*>(&e))
+                    record_unstored(config, info, captured_at, sum.reason,
+                                    dynamic_cast<const storage::DbFull*>(&e) ||
+                                        free_bytes(config.storage.state_dir) < config.storage.min_free_mb * 1e6);
                 try {
                     m_tracker = restored_tracker(m_db, pipeline::TrackConfig{});
                 } catch (const std::exception& again) {
@@ -409,6 +419,10 @@ CaptureReport ScanDaemon::scan(double slot_s) {
             } catch (const std::exception& e) {
                 spdlog::warn("run not marked alive: {}", e.what());
             }
+            if (m_reserve.bytes() > 0 && !m_reserve.held() &&
+                m_reserve.ensure(free_bytes(config.storage.state_dir), config.storage.min_free_mb * 1e6))
+                spdlog::info("storage: free space is back; the {:.1f} MB reserve is held again",
+                             config.storage.reserve_mb);
             m_stored_failures_in_a_row = sum.status == "failed" ? m_stored_failures_in_a_row + 1 : 0;
             --m_scans_in_flight; // before the refresh reads the next slot (set_next_scan_at)
             if (m_mqtt) {
@@ -433,6 +447,18 @@ CaptureReport ScanDaemon::scan(double slot_s) {
         }
     }
     return rep;
+}
+
+void ScanDaemon::record_unstored(const Config& config, const storage::ScanInfo& info, const std::string& captured_at,
+                                 const std::string& reason, bool disk_full) {
+    if (disk_full && m_reserve.release())
+        spdlog::warn("storage: disk full; the {:.1f} MB reserve is given up to record scan {} as failed",
+                     config.storage.reserve_mb, info.scan_id);
+    try {
+        store_failed_scan(m_db, info, captured_at, reason, config);
+    } catch (const std::exception& e) {
+        spdlog::error("scan {} could not be recorded as failed either: {}", info.scan_id, e.what());
+    }
 }
 
 void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
@@ -465,15 +491,35 @@ void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOu
     sum.caps = e.mushrooms.size();
     sum.failed_stage = "store";
     set_activity(&Activity::processing, "scan " + info.scan_id + ": store");
+    // Room first: a disk under the floor loses raw frames and old exports
+    // before it loses this scan. Still under it, the scan's rows are stored
+    // without its export; once the reserve has gone to a failed scan's row,
+    // what is left is kept for more such rows.
+    const double floor_bytes = config.storage.min_free_mb * 1e6;
+    fs::path export_root = config.storage.export_root();
+    std::string reason = cap.reason;
+    if (double free = free_bytes(config.storage.state_dir); free >= 0 && free < floor_bytes) {
+        apply_retention(config);
+        free = free_bytes(config.storage.state_dir);
+        if (free >= 0 && free < floor_bytes) {
+            char why[160];
+            std::snprintf(why, sizeof why, "disk full: %.1f MB free in %s, under storage.min_free_mb", free / 1e6,
+                          config.storage.state_dir.c_str());
+            if (m_reserve.bytes() > 0 && !m_reserve.held())
+                throw storage::DbFull(std::string(why) + "; only the failed scan's row is written");
+            export_root.clear();
+            reason += std::string(reason.empty() ? "" : "; ") + "export not written: " + why;
+        }
+    }
     const auto t_store = std::chrono::steady_clock::now();
     with_lock_retries(info.scan_id, [&] {
-        sum.caps = store_processed_scan(m_db, info, p, config, config.storage.export_root(), cap.reason);
+        sum.caps = store_processed_scan(m_db, info, p, config, export_root, reason);
     });
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
     sum.failed_stage.clear();
     sum.events = p.track.events.size();
-    sum.status = cap.status == "partial" || !e.warnings.empty() ? "partial" : "ok";
-    sum.reason = cap.reason;
+    sum.status = !reason.empty() || !e.warnings.empty() ? "partial" : "ok";
+    sum.reason = reason;
     set_activity(&Activity::processing, "scan " + info.scan_id + ": raw frames and retention");
     keep_files(config, ci, info, raw);
 }
@@ -490,6 +536,10 @@ void ScanDaemon::keep_files(const Config& config, const storage::CaptureInfo& ci
             spdlog::warn("raw frames of scan {} not kept: {}", info.scan_id, e.what());
         }
     }
+    apply_retention(config);
+}
+
+void ScanDaemon::apply_retention(const Config& config) {
     const auto mb = [](double v) { return static_cast<std::uintmax_t>(v * 1e6); };
     const std::vector<storage::RetentionTier> tiers = {
         {"raw frames", config.storage.raw_root() / "scans", config.storage.raw_frames.max_age_h * 3600.0,

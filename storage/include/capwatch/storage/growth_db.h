@@ -38,6 +38,12 @@ public:
     using DbError::DbError;
 };
 
+// The disk (or the page limit, set_max_pages) is full: SQLITE_FULL.
+class DbFull : public DbError {
+public:
+    using DbError::DbError;
+};
+
 // Asked for something that is not there (an unknown mushroom id).
 class NotFound : public std::runtime_error {
 public:

@@ -34,6 +34,26 @@ struct RetentionReport {
     std::string summary() const;            // one log line; empty when nothing was removed
 };
 
+// Space held back on the disk of the database (a file of zeros), so that
+// when the disk fills the row that says so can still be written: release()
+// frees it just before that write, and ensure() takes it again once free
+// space allows. A reserve of 0 bytes holds nothing.
+class DiskReserve {
+public:
+    DiskReserve(std::filesystem::path file, std::uintmax_t bytes);
+    // Creates the file when it is missing and `free_bytes` leaves the reserve
+    // with room to spare beyond `min_free_bytes`; true when held.
+    bool ensure(double free_bytes, double min_free_bytes);
+    // Removes the file; true when there was one to remove.
+    bool release();
+    bool held() const;
+    std::uintmax_t bytes() const { return m_bytes; }
+
+private:
+    std::filesystem::path m_file;
+    std::uintmax_t m_bytes;
+};
+
 // `tiers` in the order free space is reclaimed (raw frames first).
 // `free_bytes` reads the free space now (it is read again after each
 // removal); `min_free_bytes` 0 turns the floor off. Folders that are not

@@ -132,6 +132,9 @@ struct StorageConfig {
     // The self-test fails below this much free space in state_dir; while
     // scanning, retention removes raw frames, then old exports, to stay above.
     double min_free_mb = 200.0;
+    // Held back on that disk (state_dir/reserve), so that on a full disk the
+    // row recording a failed scan can still be written.
+    double reserve_mb = 2.0;
     bool keep_raw_frames = false;       // each scan's camera frames, as a capture set under raw/
     RetentionConfig raw_frames{24.0, 4000.0};
     RetentionConfig exports{24.0 * 90, 20000.0}; // mosaics, overlays, labels, scan.json

@@ -21,7 +21,9 @@ pipeline::Tracker restored_tracker(const storage::GrowthDb& db, const pipeline::
 // Stores the scan row, its observations, events and mushroom states in one
 // transaction, inside the writing of its export under `export_root` (see
 // write_scan_export). The status is ok, or partial with `reason` (and the
-// pipeline's warnings). Returns the number of caps stored.
+// pipeline's warnings). An empty `export_root` stores the rows alone (a
+// disk short of space keeps the growth data and gives up the pictures).
+// Returns the number of caps stored.
 size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const ProcessedScan& p,
                             const Config& config, const std::filesystem::path& export_root,
                             const std::string& capture_reason = {});

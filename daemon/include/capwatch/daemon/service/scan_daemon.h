@@ -17,6 +17,7 @@
 #include "capwatch/pipeline/track.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
+#include "capwatch/storage/retention.h"
 
 #include <atomic>
 #include <functional>
@@ -116,7 +117,14 @@ private:
     // On the processing thread.
     void process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at,
                  ScanSummary& sum);
-    // Raw frames (when kept), then retention of the files beside the database.
+    // Retention of the files beside the database: the budgets, then the
+    // free-space floor (raw frames first, then the oldest exports).
+    void apply_retention(const Config& config);
+    // A scan whose store failed, recorded as failed with its frames and the
+    // reason; on a full disk the reserve is given up for that row.
+    void record_unstored(const Config& config, const storage::ScanInfo& info, const std::string& captured_at,
+                         const std::string& reason, bool disk_full);
+    // Raw frames (when kept), then retention.
     void keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
                     const std::vector<storage::FrameImages>& frames);
 
@@ -146,6 +154,7 @@ private:
     SelfTestResult m_self_test;           // under m_status_mutex
     int m_stored_failures_in_a_row = 0;   // the processing thread's
     std::atomic<int> m_scans_in_flight{0}; // captured, not yet stored
+    storage::DiskReserve m_reserve;        // the processing thread's after start
     int64_t m_run_id = 0;
     double m_alive_marked_s = 0;           // steady clock, the scan loop's
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes

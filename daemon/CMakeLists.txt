@@ -5,6 +5,7 @@
 # capwatchd, cli/ the capwatch commands, tools/ the bench and evaluation.
 add_library(capwatch_app STATIC
   src/common/allocator.cpp
+  src/common/clock.cpp
   src/common/config.cpp
   src/common/convert.cpp
   src/common/growth.cpp

@@ -59,7 +59,7 @@ capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
           integration/test_daemon.cpp integration/test_http_api.cpp integration/test_crash.cpp
-          integration/test_disk_full.cpp
+          integration/test_disk_full.cpp integration/test_clock.cpp
   LIBS capwatch_app SQLite::SQLite3)
 add_dependencies(test_integration capwatch capwatchd)
 

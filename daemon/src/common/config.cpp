@@ -249,6 +249,8 @@ Config parse_config(const std::string& text, const std::string& source_name) {
         c.schedule.interval_min = m->number("interval_min", 0.01, 1440.0, c.schedule.interval_min);
         c.schedule.reinit_after_failures = m->integer("reinit_after_failures", 1, 1000, c.schedule.reinit_after_failures);
         c.schedule.processing_stall_s = m->number("processing_stall_s", 0.0, 86400.0, c.schedule.processing_stall_s);
+        c.schedule.clock_sync = m->choice("clock_sync", {"auto", "timesyncd", "adjtimex", "off"}, c.schedule.clock_sync);
+        c.schedule.clock_synced_file = m->string("clock_synced_file", c.schedule.clock_synced_file.string());
         m->reject_unknown_keys();
     }
     if (auto m = root.optional_map("storage")) {

@@ -69,9 +69,10 @@ storage::OutboxBuilder outbox_of(const storage::GrowthDb& db, const Config& conf
 
 size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const ProcessedScan& p,
                             const Config& config, const std::filesystem::path& export_root,
-                            const std::string& capture_reason) {
+                            const std::string& capture_reason, std::optional<bool> clock_synced) {
     storage::ScanRecord rec =
         record_of(info, info.frames.empty() ? info.started_at : info.frames.back().captured_at, config);
+    rec.clock_synced = clock_synced;
     std::vector<std::string> reasons;
     if (!capture_reason.empty())
         reasons.push_back(capture_reason);
@@ -136,8 +137,9 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
 }
 
 void store_failed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const std::string& finished_at,
-                       const std::string& reason, const Config& config) {
+                       const std::string& reason, const Config& config, std::optional<bool> clock_synced) {
     storage::ScanRecord rec = record_of(info, finished_at, config);
+    rec.clock_synced = clock_synced;
     rec.status = "failed";
     rec.reason = reason;
     rec.timing_json = "{}";

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
 
 namespace capwatch::app {
@@ -55,8 +56,30 @@ std::optional<double> parse_utc(const std::string& text) {
     return static_cast<double>(timegm(&tm)) + frac;
 }
 
+namespace {
+
+// The test hook for a clock that jumps (tests/integration/test_clock.cpp):
+// CAPWATCH_CLOCK_OFFSET_FILE names a file holding seconds to add to the
+// system clock, read on every call. It stands where a real RTC or NTP jump
+// would, at the edge of the system.
+double offset_s() {
+    static const char* file = std::getenv("CAPWATCH_CLOCK_OFFSET_FILE");
+    if (!file)
+        return 0;
+    std::FILE* f = std::fopen(file, "r");
+    if (!f)
+        return 0;
+    double v = 0;
+    if (std::fscanf(f, "%lf", &v) != 1)
+        v = 0;
+    std::fclose(f);
+    return v;
+}
+
+} // namespace
+
 double wall_clock_s() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + offset_s();
 }
 
 } // namespace capwatch::app

@@ -1,5 +1,6 @@
 #include "capwatch/daemon/service/scan_daemon.h"
 
+#include "capwatch/daemon/common/clock.h"
 #include "capwatch/daemon/common/convert.h"
 #include "capwatch/daemon/common/process_scan.h"
 #include "capwatch/daemon/common/scan_store.h"
@@ -136,6 +137,8 @@ ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool
                      m_config.storage.state_dir.string());
     const storage::RunStart run = m_db.begin_run(now_instant(), CAPWATCH_VERSION);
     m_run_id = run.run_id;
+    if (const auto range = m_db.scan_time_range())
+        m_last_started_s = range->second;
     m_alive_marked_s = steady_s();
     if (run.downtime)
         spdlog::warn("not running from {} to {} ({:.0f} s): {}", run.downtime->slot_at, run.downtime->ended_at,
@@ -350,7 +353,19 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.scan_id = storage::scan_id_of(seq);
     storage::ScanInfo info;
     info.scan_id = rep.scan_id;
-    info.started_at = utc_text(std::floor(bed_clock_s(wall_clock_s()))); // whole seconds, as people read it
+    const std::optional<bool> clock_synced =
+        clock_synchronised(m_config.schedule.clock_sync, m_config.schedule.clock_synced_file);
+    if (clock_synced != m_clock_synced && clock_synced.has_value())
+        (*clock_synced ? spdlog::info("the clock is synchronised: scans from {} on are marked so", rep.scan_id)
+                       : spdlog::warn("the clock is not synchronised (no NTP yet; a Jetson without an RTC battery "
+                                      "boots with a stale time): scans from {} on are marked clock_synced = 0",
+                                      rep.scan_id));
+    m_clock_synced = clock_synced;
+    const double now_bed_s = bed_clock_s(wall_clock_s());
+    const double shift_s = clock_shift_s(now_bed_s);
+    const double started_s = std::floor(now_bed_s + shift_s); // whole seconds, as people read it
+    m_last_started_s = std::max(m_last_started_s, started_s);
+    info.started_at = utc_text(started_s);
     // The simulated bed grows with the daemon's clock, scaled.
     m_hw->begin_scan(static_cast<int>(seq),
                      m_config.simulator.start_h + (bed_clock_s(slot_s) - m_bed_start_s) / 3600.0);
@@ -377,23 +392,23 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     rep.frames = cap.frames.size();
     for (size_t i = 0; i < cap.frames.size(); ++i) {
         const double wall_s = std::chrono::duration<double>(cap.frames[i].frame->wall_time.time_since_epoch()).count();
-        info.frames.push_back(
-            storage::frame_info(static_cast<int>(i), cap.frames[i].rail_mm, utc_text(bed_clock_s(wall_s))));
+        info.frames.push_back(storage::frame_info(static_cast<int>(i), cap.frames[i].rail_mm,
+                                                  utc_text(std::max(started_s, bed_clock_s(wall_s) + shift_s))));
     }
     const bool failed = cap.status == "failed";
-    const std::string captured_at = utc_text(bed_clock_s(wall_clock_s()));
+    const std::string captured_at = utc_text(std::max(started_s, bed_clock_s(wall_clock_s()) + shift_s));
     // The frames go to the processing thread with a copy of the config they
     // were taken under (a SIGHUP may change ours meanwhile).
     ++m_scans_in_flight;
     rep.queue_wait_s = m_worker.submit(
-        [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at]() mutable {
+        [this, config = m_config, info = std::move(info), cap = std::move(cap), captured_at, clock_synced]() mutable {
             ScanSummary sum;
             sum.scan_id = info.scan_id;
             sum.capture_s = cap.seconds;
             sum.frames = cap.frames.size();
             set_activity(&Activity::processing, "scan " + sum.scan_id + ": stitch, segment, track");
             try {
-                process(config, info, std::move(cap), captured_at, sum);
+                process(config, info, std::move(cap), captured_at, clock_synced, sum);
                 sum.failed_stage.clear();
             } catch (const std::exception& e) {
                 // Not stored (the database locked for 15 s, a full disk): the
@@ -406,7 +421,8 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                 if (!dynamic_cast<const storage::DbLocked*>(&e))
                     record_unstored(config, info, captured_at, sum.reason,
                                     dynamic_cast<const storage::DbFull*>(&e) ||
-                                        free_bytes(config.storage.state_dir) < config.storage.min_free_mb * 1e6);
+                                        free_bytes(config.storage.state_dir) < config.storage.min_free_mb * 1e6,
+                                    clock_synced);
                 try {
                     m_tracker = restored_tracker(m_db, pipeline::TrackConfig{});
                 } catch (const std::exception& again) {
@@ -450,19 +466,35 @@ CaptureReport ScanDaemon::scan(double slot_s) {
 }
 
 void ScanDaemon::record_unstored(const Config& config, const storage::ScanInfo& info, const std::string& captured_at,
-                                 const std::string& reason, bool disk_full) {
+                                 const std::string& reason, bool disk_full, std::optional<bool> clock_synced) {
     if (disk_full && m_reserve.release())
         spdlog::warn("storage: disk full; the {:.1f} MB reserve is given up to record scan {} as failed",
                      config.storage.reserve_mb, info.scan_id);
     try {
-        store_failed_scan(m_db, info, captured_at, reason, config);
+        store_failed_scan(m_db, info, captured_at, reason, config, clock_synced);
     } catch (const std::exception& e) {
         spdlog::error("scan {} could not be recorded as failed either: {}", info.scan_id, e.what());
     }
 }
 
+double ScanDaemon::clock_shift_s(double now_bed_s) {
+    const double behind_s = m_last_started_s - now_bed_s;
+    if (behind_s <= 0) {
+        if (m_clock_behind)
+            spdlog::info("the clock has caught up with the last stored scan; times are the clock's again");
+        m_clock_behind = false;
+        return 0;
+    }
+    if (!m_clock_behind)
+        spdlog::warn("the clock is {:.0f} s behind the last stored scan (it jumped back, or booted stale): scans are "
+                     "stamped at that scan's time until it catches up, so no stored time runs backwards",
+                     behind_s);
+    m_clock_behind = true;
+    return behind_s;
+}
+
 void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOutcome cap,
-                         const std::string& captured_at, ScanSummary& sum) {
+                         const std::string& captured_at, std::optional<bool> clock_synced, ScanSummary& sum) {
     storage::crash_point("process.start");
     std::vector<storage::FrameImages> images;
     for (const CapturedFrame& f : cap.frames)
@@ -473,7 +505,8 @@ void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOu
         sum.status = "failed";
         sum.reason = cap.reason;
         sum.failed_stage = "store"; // only if storing the failed scan's row fails
-        with_lock_retries(info.scan_id, [&] { store_failed_scan(m_db, info, captured_at, cap.reason, config); });
+        with_lock_retries(info.scan_id,
+                          [&] { store_failed_scan(m_db, info, captured_at, cap.reason, config, clock_synced); });
         sum.failed_stage.clear();
         // The frames a failed scan got are the ones worth looking at.
         keep_files(config, ci, info, images);
@@ -513,7 +546,7 @@ void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOu
     }
     const auto t_store = std::chrono::steady_clock::now();
     with_lock_retries(info.scan_id, [&] {
-        sum.caps = store_processed_scan(m_db, info, p, config, export_root, reason);
+        sum.caps = store_processed_scan(m_db, info, p, config, export_root, reason, clock_synced);
     });
     sum.store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_store).count();
     sum.failed_stage.clear();

@@ -119,6 +119,10 @@ struct ScheduleConfig {
     int reinit_after_failures = 3;      // consecutive failed scans before the drivers are re-initialised
     double processing_stall_s = 0;      // a scan processing longer holds back the watchdog pings
                                         //   (0: two intervals, at least 60 s)
+    // How to tell whether the clock is synchronised (clock.h): auto,
+    // timesyncd (the flag file below), adjtimex (the kernel's STA_UNSYNC) or off.
+    std::string clock_sync = "auto";
+    std::filesystem::path clock_synced_file = "/run/systemd/timesync/synchronized";
 };
 
 // How long one tier of files beside the database is kept (0: no limit).

@@ -8,6 +8,7 @@
 #include "capwatch/storage/growth_db.h"
 
 #include <filesystem>
+#include <optional>
 #include <string>
 
 namespace capwatch::app {
@@ -26,10 +27,12 @@ pipeline::Tracker restored_tracker(const storage::GrowthDb& db, const pipeline::
 // Returns the number of caps stored.
 size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const ProcessedScan& p,
                             const Config& config, const std::filesystem::path& export_root,
-                            const std::string& capture_reason = {});
+                            const std::string& capture_reason = {},
+                            std::optional<bool> clock_synced = std::nullopt);
 
 // A scan whose capture failed: its row with the reason, nothing else.
 void store_failed_scan(storage::GrowthDb& db, const storage::ScanInfo& info, const std::string& finished_at,
-                       const std::string& reason, const Config& config);
+                       const std::string& reason, const Config& config,
+                       std::optional<bool> clock_synced = std::nullopt);
 
 } // namespace capwatch::app

@@ -116,14 +116,18 @@ private:
     bool bed_clock_scaled() const;
     // On the processing thread.
     void process(const Config& config, storage::ScanInfo info, CaptureOutcome cap, const std::string& captured_at,
-                 ScanSummary& sum);
+                 std::optional<bool> clock_synced, ScanSummary& sum);
+    // The shift that keeps this scan's times at or after the last stored
+    // scan's when the clock is behind it (a backward jump, a stale clock at
+    // boot): 0 when it is not. Logs the first scan of each such spell.
+    double clock_shift_s(double now_bed_s);
     // Retention of the files beside the database: the budgets, then the
     // free-space floor (raw frames first, then the oldest exports).
     void apply_retention(const Config& config);
     // A scan whose store failed, recorded as failed with its frames and the
     // reason; on a full disk the reserve is given up for that row.
     void record_unstored(const Config& config, const storage::ScanInfo& info, const std::string& captured_at,
-                         const std::string& reason, bool disk_full);
+                         const std::string& reason, bool disk_full, std::optional<bool> clock_synced);
     // Raw frames (when kept), then retention.
     void keep_files(const Config& config, const storage::CaptureInfo& ci, const storage::ScanInfo& info,
                     const std::vector<storage::FrameImages>& frames);
@@ -156,6 +160,9 @@ private:
     std::atomic<int> m_scans_in_flight{0}; // captured, not yet stored
     storage::DiskReserve m_reserve;        // the processing thread's after start
     int64_t m_run_id = 0;
+    double m_last_started_s = -1e18;       // the scan loop's: the latest stored (or queued) scan start
+    bool m_clock_behind = false;           // the scan loop's: inside a spell of clock_shift_s
+    std::optional<bool> m_clock_synced;    // the scan loop's: as the last scan found it
     double m_alive_marked_s = 0;           // steady clock, the scan loop's
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };

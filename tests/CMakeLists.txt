@@ -105,8 +105,12 @@ if(NOT CMAKE_CROSSCOMPILING)
   add_test(NAME "sql: the README's queries on the public views agree with the CLI"
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/sql/readme_queries.py ${PROJECT_BINARY_DIR})
   set_tests_properties("sql: the README's queries on the public views agree with the CLI" PROPERTIES TIMEOUT 300)
-  # The web page in headless Chromium; skipped (77) where Debian's chromium,
-  # chromium-driver or python3-selenium is missing (Ubuntu 22.04).
+  # The install script's check that decides whether the browser test may skip.
+  add_test(NAME "ci: install-deps --check: a browser package Debian ships but is missing is an error, not a skip"
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/ci/install-deps-check.sh)
+  # The web page in headless Chromium; skipped (77) only where the
+  # distribution packages no chromium, chromium-driver or python3-selenium
+  # (Ubuntu 22.04); missing where it does, it fails.
   add_test(NAME "web: page, overlay, cap click and growth chart in headless Chromium"
            COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/web/page-test.sh ${PROJECT_BINARY_DIR})
   set_tests_properties("web: page, overlay, cap click and growth chart in headless Chromium"

@@ -8,6 +8,8 @@
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
+
+#include <thread>
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
@@ -130,6 +132,35 @@ TEST_CASE("api: the rate limit is per client: a flood from one address leaves an
     for (int i = 0; i < 8; ++i)
         answered += get_from("127.0.0.3", api.server->port(), "/api/v1/scans") == 200;
     CHECK(answered == 8);
+}
+
+TEST_CASE("api: /healthz answers within 1 s while 200 half-open connections are held (slowloris)",
+          "[api][bad-input]") {
+    Api api;
+    // Each sends the start of a request and never the rest.
+    std::vector<int> held;
+    for (int i = 0; i < 200; ++i) {
+        const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+        sockaddr_in src{}, dst{};
+        src.sin_family = dst.sin_family = AF_INET;
+        ::inet_pton(AF_INET, "127.0.0.4", &src.sin_addr);
+        ::inet_pton(AF_INET, "127.0.0.1", &dst.sin_addr);
+        dst.sin_port = htons(static_cast<uint16_t>(api.server->port()));
+        REQUIRE(::bind(s, reinterpret_cast<sockaddr*>(&src), sizeof src) == 0);
+        REQUIRE(::connect(s, reinterpret_cast<sockaddr*>(&dst), sizeof dst) == 0);
+        const std::string start = "GET /api/v1/scans HTTP/1.1\r\nHost: capwatch\r\n";
+        ::send(s, start.data(), start.size(), MSG_NOSIGNAL);
+        held.push_back(s);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(300)); // all accepted
+    for (int k = 0; k < 3; ++k) {
+        const auto t0 = std::chrono::steady_clock::now();
+        CHECK(get_from("127.0.0.5", api.server->port(), "/healthz") == 200);
+        const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        CHECK(took_s < 1.0);
+    }
+    for (const int s : held)
+        ::close(s);
 }
 
 TEST_CASE("api: status, scans, mushrooms, history, harvest and metrics answer from the database", "[api]") {

@@ -9,6 +9,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <condition_variable>
+#include <deque>
 #include <fstream>
 #include <mutex>
 #include <sstream>
@@ -125,9 +127,62 @@ private:
 
 } // namespace
 
+// Connections served at once; past it they wait for a thread.
+constexpr size_t kMaxConnections = 256;
+
+// A thread for each connection, up to `max_threads`, beyond which
+// connections wait for one. httplib's default pool (a few threads) lets a
+// handful of half-open connections (slowloris) hold every worker for the
+// read timeout, and /healthz with them. An idle connection costs a thread
+// stack's few kB of resident memory; the cap bounds it.
+class ConnectionThreads : public httplib::TaskQueue {
+public:
+    explicit ConnectionThreads(size_t max_threads) : m_max(max_threads) {}
+    ~ConnectionThreads() override { shutdown(); }
+
+    void enqueue(std::function<void()> fn) override {
+        const std::lock_guard lock(m_mutex);
+        if (m_running >= m_max) {
+            m_waiting.push_back(std::move(fn));
+            return;
+        }
+        ++m_running;
+        std::thread([this, job = std::move(fn)]() mutable { run(std::move(job)); }).detach();
+    }
+
+    // httplib calls it once its listening loop ends: every connection is
+    // served (or times out) and closed before the server goes.
+    void shutdown() override {
+        std::unique_lock lock(m_mutex);
+        m_idle.wait(lock, [this] { return m_running == 0; });
+    }
+
+private:
+    void run(std::function<void()> job) {
+        for (;;) {
+            job(); // serves and closes the connection
+            const std::lock_guard lock(m_mutex);
+            if (m_waiting.empty()) {
+                if (--m_running == 0)
+                    m_idle.notify_all();
+                return;
+            }
+            job = std::move(m_waiting.front());
+            m_waiting.pop_front();
+        }
+    }
+
+    std::mutex m_mutex;
+    std::condition_variable m_idle;
+    std::deque<std::function<void()>> m_waiting;
+    size_t m_running = 0;
+    size_t m_max;
+};
+
 struct ApiServer::Impl {
     ApiOptions opt;
     httplib::Server server;
+    socket_t listening_socket = -1;
     std::thread thread;
     RateLimits rate_limits;
     explicit Impl(ApiOptions o) : opt(std::move(o)), rate_limits(opt.requests_per_s) {}
@@ -161,15 +216,17 @@ struct ApiServer::Impl {
         // httplib's default sets SO_REUSEPORT, with which a second daemon
         // would share the port silently; SO_REUSEADDR alone makes a port in
         // use an error, as it must be.
-        server.set_socket_options([](socket_t sock) {
+        server.set_socket_options([this](socket_t sock) {
             int yes = 1;
             ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+            listening_socket = sock;
         });
         server.set_payload_max_length(8 * 1024);
-        // A client that stops sending or reading lets go of its worker
-        // thread within seconds, and a kept-alive connection serves a
-        // bounded number of requests. (A flood of half-open connections can
-        // still hold every worker for those seconds: issue 16.)
+        // httplib owns what this returns (it holds it in a unique_ptr).
+        server.new_task_queue = [] { return new ConnectionThreads(kMaxConnections); };
+        // A client that stops sending or reading lets go of its thread
+        // within seconds, and a kept-alive connection serves a bounded
+        // number of requests.
         server.set_read_timeout(5, 0);
         server.set_write_timeout(5, 0);
         server.set_keep_alive_timeout(5);
@@ -389,6 +446,11 @@ void ApiServer::start() {
     if (m_port <= 0)
         throw std::runtime_error("api: cannot listen on " + o.bind + ":" + std::to_string(o.port) +
                                  " (in use by another program, or not an address of this machine)");
+    // Debian's libcpp-httplib listens with a backlog of 5: a burst of
+    // connections (a flood, or only many clients at once) then waits a
+    // second for each SYN to be sent again. listen() again raises it.
+    if (m_impl->listening_socket >= 0)
+        ::listen(m_impl->listening_socket, static_cast<int>(kMaxConnections));
     m_impl->thread = std::thread([this] { m_impl->server.listen_after_bind(); });
     // Until the loop runs, httplib's stop() would be lost and the loop never
     // end: return only once it serves.

@@ -18,7 +18,7 @@ DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build demo test bench bench-farm cross cross-deps cross-test clean
+.PHONY: all deps configure build demo test test-under-load bench bench-farm cross cross-deps cross-test clean
 
 all: build
 
@@ -78,6 +78,11 @@ endif
 test: build
 	@.ci/install-deps browser
 	@cd $(BUILD) && ctest -j $(JOBS) --output-on-failure
+
+# The whole suite with two CPU hogs beside it: slower, never red.
+test-under-load: build
+	@.ci/install-deps browser
+	@tests/under-load.sh $(BUILD) $(JOBS) 2
 
 # A year-sized database (52,560 scans) and a simulated day of capwatchd
 # (144 cycles) take about half an hour together; BENCH_ARGS overrides them.

@@ -57,6 +57,15 @@ fs::path write_slow_capture_config(const fs::path& dir) {
     return write_config(dir, "rig.yaml", rig + "schedule:\n  interval_min: 0.05\n");
 }
 
+// Stitch, segment, track and store of `scan_id`, in seconds, from its log line.
+double processing_seconds(const std::string& log, const std::string& scan_id) {
+    std::smatch m;
+    const std::regex line("scan " + scan_id + R"( [a-z]+: .*stitch ([0-9.]+) ms, segment ([0-9.]+) ms, track ([0-9.]+) ms, store ([0-9.]+) ms)");
+    if (!std::regex_search(log, m, line))
+        return 0;
+    return (std::stod(m[1]) + std::stod(m[2]) + std::stod(m[3]) + std::stod(m[4])) / 1000.0;
+}
+
 size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
     return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
                                              [&](const std::string& m) { return m.find(text) != std::string::npos; }));
@@ -190,8 +199,11 @@ TEST_CASE("capwatchd: processing that runs past schedule.processing_stall_s hold
     // 1 is processed.
     std::string rig = kRig;
     rig.replace(rig.find("  mm_per_px: 4.0"), 16, "  mm_per_px: 0.35");
-    // The pings in the last 0.6 s of scan 1's processing (its STATUS is sent
-    // when the processing ends), and the log.
+    // The pings in the last part of scan 1's processing (its STATUS is sent
+    // when the processing ends), and the log. Limits follow the speed this
+    // machine has today: the processing time the daemon logged sets the
+    // window, and the stop (which drains a scan already queued) may take a
+    // few times it.
     const auto run = [&](double stall_s) {
         TempDir dir("capwatchd");
         const fs::path cfg = write_config(dir.path(), "rig.yaml",
@@ -199,17 +211,20 @@ TEST_CASE("capwatchd: processing that runs past schedule.processing_stall_s hold
                                               std::to_string(stall_s) + "\n");
         NotifySocket sock(dir / "notify.sock");
         Daemon d({"--config", cfg.string()}, sock.path(), dir / "log.txt", true);
-        REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
+        REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(600)));
+        const double processing_s = processing_seconds(read_file(dir / "log.txt"), "000001");
         ::kill(d.pid, SIGTERM);
-        const int rc = d.wait(std::chrono::seconds(30));
+        const int rc = d.wait(std::chrono::seconds(30 + static_cast<int>(4 * processing_s)));
         const std::string log = read_file(dir / "log.txt");
         INFO(log);
         REQUIRE(rc == 0);
+        REQUIRE(processing_s > 0.5);
         const std::vector<double> done = sock.seconds_of("last scan 000001");
         REQUIRE(done.size() == 1);
         const std::vector<double> pings = sock.seconds_of("WATCHDOG=1");
+        const double window_s = std::max(0.6, 0.6 * processing_s);
         const auto late = std::count_if(pings.begin(), pings.end(),
-                                        [&](double t) { return t > done[0] - 0.6 && t < done[0]; });
+                                        [&](double t) { return t > done[0] - window_s && t < done[0]; });
         return std::make_pair(static_cast<long>(late), log);
     };
     const auto [held, held_log] = run(0.05);

@@ -14,6 +14,13 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(CAPWATCH_WERROR "Treat compiler warnings as errors" OFF)
 option(CAPWATCH_BUILD_TESTS "Build the unit and integration tests" ON)
+# libFuzzer harnesses (tests/fuzz/) with clang: everything is built with
+# coverage for the fuzzer and ASan/UBSan (`make fuzz`).
+option(CAPWATCH_FUZZ "Build the libFuzzer harnesses (clang)" OFF)
+if(CAPWATCH_FUZZ)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 # Every target gets the same warning set; third-party headers come in as
 # SYSTEM includes through their imported targets, so they do not trip it.

@@ -18,7 +18,7 @@ DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build demo test test-under-load bench bench-farm cross cross-deps cross-test clean
+.PHONY: all deps configure build demo test test-under-load fuzz bench bench-farm cross cross-deps cross-test clean
 
 all: build
 
@@ -83,6 +83,13 @@ test: build
 test-under-load: build
 	@.ci/install-deps browser
 	@tests/under-load.sh $(BUILD) $(JOBS) 2
+
+# Each libFuzzer harness (tests/fuzz/) for FUZZ_SECONDS, built with clang.
+FUZZ_SECONDS ?= 60
+FUZZ_BUILD ?= build-fuzz
+fuzz:
+	@.ci/install-deps host lib fuzz
+	@tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SECONDS)
 
 # A year-sized database (52,560 scans) and a simulated day of capwatchd
 # (144 cycles) take about half an hour together; BENCH_ARGS overrides them.

@@ -116,3 +116,19 @@ if(NOT CMAKE_CROSSCOMPILING)
   set_tests_properties("web: page, overlay, cap click and growth chart in headless Chromium"
                        PROPERTIES SKIP_RETURN_CODE 77 TIMEOUT 300)
 endif()
+
+# Fuzz harnesses (fuzz/fuzz_<name>.cpp, libFuzzer's LLVMFuzzerTestOneInput).
+# With CAPWATCH_FUZZ=ON (clang; `make fuzz`) each is a libFuzzer binary;
+# otherwise each is linked with replay_main.cpp and ctest runs it over its
+# seed corpus and the crashes found so far (fuzz/corpus/<name>/).
+foreach(fuzzer grbl config capture_set api)
+  if(CAPWATCH_FUZZ)
+    add_executable(fuzz_${fuzzer} fuzz/fuzz_${fuzzer}.cpp)
+    target_link_options(fuzz_${fuzzer} PRIVATE -fsanitize=fuzzer)
+  else()
+    add_executable(fuzz_${fuzzer} fuzz/fuzz_${fuzzer}.cpp fuzz/replay_main.cpp)
+    add_test(NAME "fuzz: the ${fuzzer} harness replays its corpus without a crash"
+             COMMAND fuzz_${fuzzer} ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${fuzzer})
+  endif()
+  target_link_libraries(fuzz_${fuzzer} PRIVATE capwatch_app capwatch_warnings)
+endforeach()

@@ -1,0 +1,84 @@
+# capwatch on the built-in simulator: no hardware, everything local.
+# This file is compiled into the binaries as the default configuration.
+# Units are in the names; every key is optional unless marked required.
+
+camera:
+  backend: sim             # sim | zed | replay
+  width: 1280              # px, rectified left image
+  height: 720
+  fx: 693.0                # px
+  fy: 693.0
+  cx: 639.5
+  cy: 359.5
+  depth_unit_mm: 0.1       # depth PNG value * unit = Z in mm
+  height_mm: 749.0         # optical centre above the casing
+  baseline_mm: 63.0        # ZED Mini stereo baseline
+
+rail:
+  backend: sim             # sim | grbl
+  first_stop_mm: 0.0
+  stops: 17
+  spacing_mm: 60.0
+  travel_mm: 1000.0
+  feed_mm_per_min: 3000.0
+  settle_s: 0.5
+  homing: true             # $H at start-up; the switch at rail 0 (home_at_max: false)
+  park_mm: 0.0
+  sim_speedup: 10.0        # sim: the simulated GRBL runs 10x real time
+
+light:
+  backend: none            # none | gpio
+
+bed:                       # region of interest, bed mm (rims included)
+  x_min_mm: -290.0
+  x_max_mm: 290.0
+  y_min_mm: -150.0
+  y_max_mm: 1050.0
+
+stitch:
+  method: orthographic     # orthographic | row-append (the paper's)
+  strip_px: 100            # template strip height, frame px
+  search_x_mm: 4.0         # match search half-width across the rail
+  search_y_mm: 6.0         # ... and along it
+  match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
+  min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
+  mm_per_px: 1.0           # mosaic resolution
+  average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
+                           #   depth: 90 averages three frames, ~10 % more stitch time)
+  rail_sigma_mm: 0.3       # expected error of a reported rail position
+  match_sigma_mm: 0.1      # expected error of one strip match
+
+segment:
+  method: watershed        # watershed | rd-guidenet (the paper's)
+  max_cap_diameter_mm: 70.0    # largest cap expected
+  min_cap_area_mm2: 40.0   # smaller instances are specks
+  min_cap_edge_mm: 3.0     # a cap's rim stands at least this above the casing
+  cap_colour_share: 0.22   # cap pixels are this share of the casing-to-cap contrast brighter
+  min_dynamic_mm: 2.2      # a height peak this far above its saddle is a cap of its own
+  split_min_dynamic_mm: 0.5  # ... or this far, where the previous scan saw two caps (tracking)
+  reclaim_grow_mm: 2.0     # a cap the previous scan saw, found again where it stood, may grow this much
+  smooth_sigma_mm: 1.0     # height smoothing before the flood
+  structure_run_mm: 100.0  # level runs this long are bin rims or walls
+  min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap
+
+simulator:
+  scenario: default        # default | dense
+  seed: 1
+  start_h: 26.0            # bed time of the first scan, h after the flush began
+  stall_grab: 0            # fault injection: the n-th grab stalls (0: never) ...
+  stall_s: 0.0             #   ... this long; past camera.grab_timeout_s it times out
+
+schedule:
+  interval_min: 10.0
+  processing_stall_s: 0      # processing a scan longer holds back the watchdog (0: 2 intervals, >= 60 s)
+
+storage:
+  state_dir: capwatch-state   # relative paths are taken from the working directory
+  min_free_mb: 200.0          # the boot self-test fails below it; retention keeps above it
+  raw_frames:                 # each scan's frames as a capture set under <state_dir>/raw
+    keep: false
+    max_age_h: 24.0           # about 40 MB a scan, 5.7 GB a day
+    max_mb: 4000.0
+  exports:                    # mosaics, overlays, labels.png, scan.json (the database is kept forever)
+    max_age_h: 2160.0         # 90 days
+    max_mb: 20000.0

@@ -50,7 +50,11 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
     int splits = 0;
     std::vector<int> changed;
     const LabelBoxes boxes = label_boxes(labels, static_cast<int>(seg.caps.size()));
-    for (auto& [cur, prevs] : covered) {
+    // Not a structured binding: clang 14 (make fuzz) cannot capture one in
+    // the lambda below.
+    for (auto& entry : covered) {
+        const auto cur = entry.first;
+        auto& prevs = entry.second;
         if (prevs.size() < 2)
             continue;
         std::sort(prevs.begin(), prevs.end());

@@ -1,8 +1,8 @@
 // capwatchd on the simulated rig, publishing to a real Mosquitto broker.
 #include "capwatch/storage/growth_db.h"
 
+#include "daemon_process.h"
 #include "mqtt_broker.h"
-#include "small_rig.h"
 #include "temp_dir.h"
 
 #include <catch2/catch.hpp>
@@ -57,25 +57,12 @@ TEST_CASE("capwatchd: each stored scan goes to the broker with its events and ha
     testing::Subscriber sub(broker.port(), "#", "daemon-watch");
     testing::TempDir dir("daemon-mqtt");
     const auto config = dir / "rig.yaml";
-    std::ofstream(config) << testing::small_camera_yaml() << R"(rail:
-  sim_speedup: 50.0
-  settle_s: 0.0
-light:
-  warmup_s: 0.0
-simulator:
-  bed_time_scale: 200.0
-  start_h: 40.0
-schedule:
-  interval_min: 0.05
-api:
-  enabled: false
-mqtt:
-  enabled: true
-  room: grow-1
-  port: )" << broker.port() << R"(
-  keepalive_s: 5
-storage:
-  state_dir: ')" << (dir / "state").string()
+    // The daemon tests' rig, without the API, a little older, publishing.
+    std::string rig = testing::daemon_rig_yaml();
+    rig.replace(rig.find("start_h: 36.0"), 13, "start_h: 40.0");
+    rig.replace(rig.find("api:\n  port: 0\n"), 16, "api:\n  enabled: false\n");
+    std::ofstream(config) << rig << "schedule:\n  interval_min: 0.05\nmqtt:\n  enabled: true\n  room: grow-1\n  port: "
+                          << broker.port() << "\n  keepalive_s: 5\nstorage:\n  state_dir: '" << (dir / "state").string()
                           << "'\n";
     const int rc = run_daemon(config, 4, dir / "capwatchd.log", 300);
     INFO(read_text(dir / "capwatchd.log"));

@@ -75,6 +75,8 @@ RailConfig parse_rail(const YamlMap& y) {
     r.reply_timeout_s = y.number("reply_timeout_s", 0.05, 60.0, r.reply_timeout_s);
     r.homing_timeout_s = y.number("homing_timeout_s", 1.0, 600.0, r.homing_timeout_s);
     r.sim_speedup = y.number("sim_speedup", 0.1, 1000.0, r.sim_speedup);
+    r.sim_garbage_every_n_lines = y.integer("sim_garbage_every_n_lines", 0, 1000000, r.sim_garbage_every_n_lines);
+    r.sim_alarm_on_move = y.integer("sim_alarm_on_move", 0, 1000000, r.sim_alarm_on_move);
     if (r.home_each_scan && !r.homing)
         y.fail("home_each_scan", "needs homing: true");
     if (r.stop_mm(r.stops - 1) > r.travel_mm)

@@ -111,6 +111,8 @@ drivers::RailOptions to_drivers(const RailConfig& r) {
     o.reply_timeout_s = r.reply_timeout_s;
     o.homing_timeout_s = r.homing_timeout_s;
     o.sim_speedup = r.sim_speedup;
+    o.sim_garbage_every_n_lines = r.sim_garbage_every_n_lines;
+    o.sim_alarm_on_move = r.sim_alarm_on_move;
     o.usb_id = r.usb_id;
     return o;
 }

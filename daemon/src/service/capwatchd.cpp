@@ -181,8 +181,22 @@ int main(int argc, char** argv) {
     spdlog::info("capwatchd ready: a scan every {:g} min, the first at {}", config.schedule.interval_min,
                  app::utc_text(next_s));
 
+    // SIGHUP: between scans, whether or not the loop had a slot to wait for
+    // (a daemon whose scans overrun every slot still reloads).
+    const auto reload_if_asked = [&] {
+        if (!g_reload.exchange(false))
+            return;
+        try {
+            app::Config fresh = app::config_from_option(config_file);
+            daemon->reconfigure(fresh);
+            spdlog::info("config reloaded from {}", fresh.source);
+        } catch (const std::exception& e) {
+            spdlog::error("config reload refused, the old one stays: {}", e.what());
+        }
+    };
     int done = 0;
     while (!g_stop) {
+        reload_if_asked();
         // Wait for the slot on the monotonic clock, in short steps that feed
         // the watchdog and notice signals and wall-clock jumps.
         double wall0 = app::wall_clock_s(), steady0 = steady_now();
@@ -201,15 +215,7 @@ int main(int argc, char** argv) {
             }
             wall0 = wall1;
             steady0 = steady1;
-            if (g_reload.exchange(false)) {
-                try {
-                    app::Config fresh = app::config_from_option(config_file);
-                    daemon->reconfigure(fresh);
-                    spdlog::info("config reloaded from {}", fresh.source);
-                } catch (const std::exception& e) {
-                    spdlog::error("config reload refused, the old one stays: {}", e.what());
-                }
-            }
+            reload_if_asked();
         }
         if (g_stop)
             break;

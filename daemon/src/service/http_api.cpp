@@ -51,7 +51,10 @@ namespace {
 
 void send_json(httplib::Response& res, const Json& j, int status = 200) {
     res.status = status;
-    res.set_content(j.dump(2) + "\n", "application/json");
+    // Replace, not throw: an error message may quote a client's path, and
+    // bytes that are not UTF-8 there made dump() throw inside httplib's
+    // error handler, which ended the daemon (found by tests/fuzz/fuzz_api).
+    res.set_content(j.dump(2, ' ', false, Json::error_handler_t::replace) + "\n", "application/json");
 }
 
 void send_error(httplib::Response& res, int status, const std::string& message) {

@@ -53,6 +53,8 @@ private:
         s.accel_mm_per_s2 = o.accel_mm_per_s2;
         s.homing = o.homing;
         s.speedup = o.sim_speedup;
+        s.faults.garbage_every_n_lines = o.sim_garbage_every_n_lines;
+        s.faults.alarm_on_move = o.sim_alarm_on_move;
         return s;
     }
     GrblSim m_sim; // declared first: outlives the driver that talks to it

@@ -57,6 +57,8 @@ struct RailConfig {
     double reply_timeout_s = 2.0;
     double homing_timeout_s = 60.0;
     double sim_speedup = 1.0;           // sim: simulated seconds per real second
+    int sim_garbage_every_n_lines = 0;  // sim fault: a line of noise before every n-th GRBL reply (0: never)
+    int sim_alarm_on_move = 0;          // sim fault: ALARM:1 (hard limit) during the n-th move (0: never)
     double stop_mm(int i) const { return first_stop_mm + i * spacing_mm; }
 };
 

@@ -58,6 +58,8 @@ struct RailOptions {
                                       //   rail waiting for one move can ask more often)
     double homing_timeout_s = 60.0;
     double sim_speedup = 1.0;         // sim: simulated seconds per real second
+    int sim_garbage_every_n_lines = 0; // sim fault: a line of noise before every n-th reply (0: never)
+    int sim_alarm_on_move = 0;        // sim fault: ALARM:1 half way through the n-th move (0: never)
 };
 
 // A message for the log: what the controller said that an operator should see.

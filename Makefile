@@ -18,7 +18,7 @@ DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
 
-.PHONY: all deps configure build demo test test-under-load fuzz bench bench-farm cross cross-deps cross-test clean
+.PHONY: all deps configure build demo test test-under-load fuzz soak bench bench-farm cross cross-deps cross-test clean
 
 all: build
 
@@ -90,6 +90,12 @@ FUZZ_BUILD ?= build-fuzz
 fuzz:
 	@.ci/install-deps host lib fuzz
 	@tests/fuzz/run.sh $(FUZZ_BUILD) $(FUZZ_SECONDS)
+
+# A simulated week (1008 scans, 1.2 s apart) with faults switched in by
+# SIGHUP: about 25 minutes. Not part of CI; the figures are in the README.
+SOAK_ARGS ?= --cycles 1008
+soak: build
+	@/usr/bin/python3 tests/soak/soak.py $(BUILD) $(SOAK_ARGS)
 
 # A year-sized database (52,560 scans) and a simulated day of capwatchd
 # (144 cycles) take about half an hour together; BENCH_ARGS overrides them.

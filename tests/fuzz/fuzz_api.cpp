@@ -37,6 +37,28 @@ struct Served {
     }
 };
 
+// One request; its status, or 0 when no status line came back.
+int request_status(int port, const std::string& target) {
+    const std::string request = "GET " + target + " HTTP/1.1\r\nHost: capwatch\r\nConnection: close\r\n\r\n";
+    const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<uint16_t>(port));
+    ::inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+    if (::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+        ::close(s);
+        return 0;
+    }
+    ::send(s, request.data(), request.size(), MSG_NOSIGNAL);
+    char head[16] = {};
+    const ssize_t n = ::recv(s, head, sizeof head - 1, MSG_WAITALL);
+    ::close(s);
+    int status = 0;
+    if (n < 12 || std::sscanf(head, "HTTP/1.1 %d", &status) != 1)
+        return 0;
+    return status;
+}
+
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -45,22 +67,17 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     for (size_t i = 0; i < size && i < 2048; ++i)
         if (data[i] != '\r' && data[i] != '\n')
             target += static_cast<char>(data[i]);
-    const std::string request = "GET " + target + " HTTP/1.1\r\nHost: capwatch\r\nConnection: close\r\n\r\n";
-    const int s = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_port = htons(static_cast<uint16_t>(served.server->port()));
-    ::inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
-    if (::connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0)
-        std::abort();
-    ::send(s, request.data(), request.size(), MSG_NOSIGNAL);
-    char head[16] = {};
-    const ssize_t n = ::recv(s, head, sizeof head - 1, MSG_WAITALL);
-    ::close(s);
-    int status = 0;
-    if (n < 12 || std::sscanf(head, "HTTP/1.1 %d", &status) != 1) {
-        std::fprintf(stderr, "no HTTP answer to GET %s\n", target.c_str());
-        std::abort();
+    const int port = served.server->port();
+    const int status = request_status(port, target);
+    if (status == 0) {
+        // httplib may answer a request line it refuses and close before it
+        // has read the rest, and the reset can lose the answer: that is not
+        // a failure. A server that no longer answers at all is.
+        if (request_status(port, "/healthz") != 200) {
+            std::fprintf(stderr, "after GET %s the server answers no more\n", target.c_str());
+            std::abort();
+        }
+        return 0;
     }
     if (status == 500 || status < 100 || status > 599) {
         std::fprintf(stderr, "GET %s answered %d\n", target.c_str(), status);

@@ -66,6 +66,7 @@ TEST_CASE("capwatchd: scans before the clock is synchronised are marked, and a b
     REQUIRE(rc == 0);
     CHECK_THAT(log, Contains("the clock is not synchronised") && Contains("the clock is synchronised: scans from"));
     CHECK_THAT(log, Contains("s behind the last stored scan") && Contains("the clock has caught up"));
+    CHECK_THAT(log, Contains("the wall clock jumped by -3600 s"));
 
     const auto db = capwatch::storage::GrowthDb::open(dir / "state" / "growth.db", true);
     const auto scans = db.scans();

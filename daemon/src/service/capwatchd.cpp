@@ -219,12 +219,24 @@ int main(int argc, char** argv) {
         }
         if (g_stop)
             break;
+        const double scan_wall0 = app::wall_clock_s(), scan_steady0 = steady_now();
         const app::CaptureReport s = daemon->scan(next_s);
         spdlog::debug("scan {} captured ({}): {} frames in {:.1f} s", s.scan_id, s.status, s.frames, s.capture_s);
         ++done;
         if (once || (cycles > 0 && done >= cycles))
             break;
-        const app::SlotPlan plan = app::plan_after(next_s, app::wall_clock_s(), interval_s);
+        // A jump during the scan (NTP stepping the clock): the slots follow
+        // the new time, and the time jumped over is no missed slots.
+        const double scan_wall1 = app::wall_clock_s(), scan_steady1 = steady_now();
+        if (app::wall_clock_jumped(scan_wall0, scan_steady0, scan_wall1, scan_steady1)) {
+            spdlog::warn("the wall clock jumped by {:.0f} s during scan {}; the next slot follows the new time",
+                         (scan_wall1 - scan_wall0) - (scan_steady1 - scan_steady0), s.scan_id);
+            next_s = app::slot_at_or_after(scan_wall1, interval_s);
+            board.set("next_scan_at", app::utc_text(next_s));
+            daemon->set_next_scan_at(next_s);
+            continue;
+        }
+        const app::SlotPlan plan = app::plan_after(next_s, scan_wall1, interval_s);
         for (const double missed : plan.missed)
             daemon->record_gap(missed, "scan " + s.scan_id + " was still running");
         next_s = plan.next_s;

@@ -25,6 +25,7 @@ printf '%-12s %12s %10s %8s\n' harness executions exec/s crashes
 for h in "${harnesses[@]}"; do
     work="$build/corpus/$h"
     crashes="$build/crashes/$h"
+    rm -rf "$crashes" # this run's crashes only
     mkdir -p "$work" "$crashes"
     cp -n "$repo/tests/fuzz/corpus/$h/"* "$work/" 2> /dev/null || true
     log="$build/fuzz_$h.log"

@@ -22,6 +22,7 @@ import os
 import re
 import shutil
 import subprocess
+import sqlite3
 import sys
 import tempfile
 import time
@@ -106,6 +107,14 @@ def make_state(build, work, full_size=False):
     run("simulate", "--out", os.path.join(work, "capture"), "--scans", "5", "--start-h", "60", "--seed", "7")
     run("replay", os.path.join(work, "capture"), "--db", os.path.join(work, "growth.db"), "--export",
         os.path.join(work, "exports"))
+    # A replay leaves no gaps: two as capwatchd records them, a missed slot
+    # and a span the daemon was not running.
+    with sqlite3.connect(os.path.join(work, "growth.db")) as db:
+        db.execute("INSERT INTO gaps (slot_at, slot_s, reason) VALUES (?, ?, ?)",
+                   ("2025-03-18T08:20:00Z", 1742286000.0, "scan 000002 was still running"))
+        db.execute("INSERT INTO gaps (slot_at, slot_s, reason, ended_at, ended_s) VALUES (?, ?, ?, ?, ?)",
+                   ("2025-03-18T08:31:07Z", 1742286667.0, "daemon not running (no clean stop: killed, crashed or "
+                    "power lost)", "2025-03-18T08:44:52Z", 1742287492.0))
     return config
 
 
@@ -235,7 +244,10 @@ def check_page(driver, served):
     # The gaps the daemon left: the API's, newest first.
     gaps = served.get("/api/v1/gaps?limit=10")
     cells = [[c.text for c in r.find_elements(By.TAG_NAME, "td")] for r in driver.find_elements(By.CSS_SELECTOR, "#gaps tbody tr")]
-    check(cells == [[g["slot_at"], g["reason"]] for g in gaps], "gaps table %s, API %s" % (cells, gaps))
+    want = [[g["slot_at"] + " to " + g["ended_at"] if g.get("ended_at") else g["slot_at"], g["reason"]] for g in gaps]
+    check(cells == want, "gaps table %s, API %s" % (cells, gaps))
+    check(len(cells) == 2 and cells[0][0] == "2025-03-18T08:31:07Z to 2025-03-18T08:44:52Z",
+          "the daemon's downtime is not shown as a span: %s" % cells)
 
     # The last scans with their outcomes.
     cells = [[c.text for c in r.find_elements(By.TAG_NAME, "td")[:4]]

@@ -5,11 +5,11 @@
 #include "capwatch/storage/crash_point.h"
 
 #include <algorithm>
+#include <cstdio>
+#include <random>
 #include <vector>
 
 #include <unistd.h>
-#include <random>
-#include <cstdio>
 
 namespace capwatch::storage {
 namespace fs = std::filesystem;
@@ -134,29 +134,24 @@ bool DiskReserve::ensure(double free_bytes, double min_free_bytes) {
     // Written, not fallocate()d: tmpfs and some FUSE file systems refuse or
     // fake the latter, and a sparse file would reserve nothing.
     const fs::path part = m_file.string() + ".part";
-    {
-        std::FILE* f = std::fopen(part.c_str(), "wb");
-        if (!f)
-            return false;
-        const std::vector<char> zeros(1 << 16, 0);
-        bool ok = true;
-        for (std::uintmax_t left = m_bytes; ok && left > 0;) {
-            const size_t n = static_cast<size_t>(std::min<std::uintmax_t>(left, zeros.size()));
-            ok = std::fwrite(zeros.data(), 1, n, f) == n;
-            left -= n;
-        }
-        ok = std::fflush(f) == 0 && ::fsync(::fileno(f)) == 0 && ok;
-        ok = std::fclose(f) == 0 && ok;
-        std::error_code ec;
-        if (!ok) {
-            fs::remove(part, ec);
-            return false;
-        }
+    std::FILE* f = std::fopen(part.c_str(), "wb");
+    if (!f)
+        return false;
+    const std::vector<char> zeros(1 << 16, 0);
+    bool ok = true;
+    for (std::uintmax_t left = m_bytes; ok && left > 0;) {
+        const size_t n = static_cast<size_t>(std::min<std::uintmax_t>(left, zeros.size()));
+        ok = std::fwrite(zeros.data(), 1, n, f) == n;
+        left -= n;
+    }
+    ok = std::fflush(f) == 0 && ::fsync(::fileno(f)) == 0 && ok;
+    ok = std::fclose(f) == 0 && ok;
+    std::error_code ec;
+    if (ok)
         fs::rename(part, m_file, ec);
-        if (ec) {
-            fs::remove(part, ec);
-            return false;
-        }
+    if (!ok || ec) {
+        fs::remove(part, ec);
+        return false;
     }
     return true;
 }

@@ -41,9 +41,7 @@ TEST_CASE("capwatchd: scans before the clock is synchronised are marked, and a b
           "time run backwards",
           "[cli][daemon][clock]") {
     TempDir dir("clock");
-    std::string rig = capwatch::testing::daemon_rig_yaml();
-    rig.replace(rig.find("bed_time_scale: 200.0"), 21, "bed_time_scale: 1.0");
-    rig.replace(rig.find("sim_speedup: 50.0"), 17, "sim_speedup: 200.0");
+    const std::string rig = capwatch::testing::fast_rig_yaml(1.0);
     fs::create_directories(dir / "timesync");
     const fs::path synced = dir / "timesync" / "synchronized";
     const fs::path cfg = write_config(dir.path(), "rig.yaml",

@@ -127,10 +127,8 @@ TEST_CASE("capwatchd killed at 51 crash points and 10 random moments: after each
           "whole, and the downtime is a gap",
           "[cli][daemon][crash]") {
     TempDir dir("crash");
-    std::string rig = capwatch::testing::daemon_rig_yaml();
     // The bed clock is the wall clock here, so gaps and scans share one.
-    rig.replace(rig.find("bed_time_scale: 200.0"), 21, "bed_time_scale: 1.0");
-    rig.replace(rig.find("sim_speedup: 50.0"), 17, "sim_speedup: 200.0");
+    const std::string rig = capwatch::testing::fast_rig_yaml(1.0);
     // Raw frames kept and held to their newest folder, so retention removes
     // one every scan; exports kept whole, so each can be checked. Slots of
     // 0.6 s: the scans run back to back.

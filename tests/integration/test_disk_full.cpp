@@ -77,9 +77,7 @@ TEST_CASE("capwatchd on a small file system: raw frames go before the store, a f
         return;
     }
     const fs::path state = dir / "small" / "state";
-    std::string rig = capwatch::testing::daemon_rig_yaml();
-    rig.replace(rig.find("sim_speedup: 50.0"), 17, "sim_speedup: 200.0");
-    rig += "schedule:\n  interval_min: 0.01\n";
+    const std::string rig = capwatch::testing::fast_rig_yaml(200.0) + "schedule:\n  interval_min: 0.01\n";
     {
         // Raw frames, 3.1 MB a scan, fill the 24 MB in a few scans; under
         // the 6 MB floor the oldest go before each store, and every scan is

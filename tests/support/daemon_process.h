@@ -44,6 +44,16 @@ api:
 )";
 }
 
+// The same rig with the simulated rail 200x faster, so scans in slots of
+// 0.6 s run back to back, and the bed clock `bed_time_scale` times the wall
+// clock (1: the wall clock itself, which gaps and runs are stamped with).
+inline std::string fast_rig_yaml(double bed_time_scale) {
+    std::string rig = daemon_rig_yaml();
+    rig.replace(rig.find("sim_speedup: 50.0"), 17, "sim_speedup: 200.0");
+    rig.replace(rig.find("bed_time_scale: 200.0"), 21, "bed_time_scale: " + std::to_string(bed_time_scale));
+    return rig;
+}
+
 // A datagram socket standing in for systemd's notification socket. A
 // thread reads it at once, as systemd does: a full queue would block the
 // sender.

@@ -78,6 +78,10 @@ double offset_s() {
 
 } // namespace
 
+double steady_clock_s() {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
 double wall_clock_s() {
     return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count() + offset_s();
 }

@@ -45,10 +45,6 @@ void install_signals() {
     std::signal(SIGPIPE, SIG_IGN);
 }
 
-double steady_now() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 // What /api/v1/status shows: written by the scan loop, read by the HTTP
 // thread, copied under a lock.
 class StatusBoard {
@@ -199,7 +195,7 @@ int main(int argc, char** argv) {
         reload_if_asked();
         // Wait for the slot on the monotonic clock, in short steps that feed
         // the watchdog and notice signals and wall-clock jumps.
-        double wall0 = app::wall_clock_s(), steady0 = steady_now();
+        double wall0 = app::wall_clock_s(), steady0 = app::steady_clock_s();
         while (!g_stop && !once) {
             const double left = next_s - app::wall_clock_s();
             if (left <= 0)
@@ -207,7 +203,7 @@ int main(int argc, char** argv) {
             std::this_thread::sleep_for(std::chrono::duration<double>(std::min(left, 0.5)));
             daemon->watchdog();
             daemon->heartbeat();
-            const double wall1 = app::wall_clock_s(), steady1 = steady_now();
+            const double wall1 = app::wall_clock_s(), steady1 = app::steady_clock_s();
             if (app::wall_clock_jumped(wall0, steady0, wall1, steady1)) {
                 spdlog::warn("the wall clock jumped by {:.0f} s; the next slot follows the new time",
                              (wall1 - wall0) - (steady1 - steady0));
@@ -219,7 +215,7 @@ int main(int argc, char** argv) {
         }
         if (g_stop)
             break;
-        const double scan_wall0 = app::wall_clock_s(), scan_steady0 = steady_now();
+        const double scan_wall0 = app::wall_clock_s(), scan_steady0 = app::steady_clock_s();
         const app::CaptureReport s = daemon->scan(next_s);
         spdlog::debug("scan {} captured ({}): {} frames in {:.1f} s", s.scan_id, s.status, s.frames, s.capture_s);
         ++done;
@@ -227,7 +223,7 @@ int main(int argc, char** argv) {
             break;
         // A jump during the scan (NTP stepping the clock): the slots follow
         // the new time, and the time jumped over is no missed slots.
-        const double scan_wall1 = app::wall_clock_s(), scan_steady1 = steady_now();
+        const double scan_wall1 = app::wall_clock_s(), scan_steady1 = app::steady_clock_s();
         if (app::wall_clock_jumped(scan_wall0, scan_steady0, scan_wall1, scan_steady1)) {
             spdlog::warn("the wall clock jumped by {:.0f} s during scan {}; the next slot follows the new time",
                          (scan_wall1 - scan_wall0) - (scan_steady1 - scan_steady0), s.scan_id);

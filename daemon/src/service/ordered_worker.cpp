@@ -1,5 +1,7 @@
 #include "capwatch/daemon/service/ordered_worker.h"
 
+#include "capwatch/daemon/common/time_text.h"
+
 #include <spdlog/spdlog.h>
 
 #include <cerrno>
@@ -10,14 +12,6 @@
 #include <unistd.h>
 
 namespace capwatch::app {
-namespace {
-
-double steady_s() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-} // namespace
-
 OrderedWorker::OrderedWorker(OrderedWorkerOptions options) : m_options(options), m_thread([this] { run(); }) {}
 
 OrderedWorker::~OrderedWorker() {
@@ -30,13 +24,13 @@ OrderedWorker::~OrderedWorker() {
 }
 
 double OrderedWorker::submit(Job job) {
-    const double t0 = steady_s();
+    const double t0 = steady_clock_s();
     std::unique_lock lock(m_mutex);
     m_changed.wait(lock, [&] { return m_jobs.size() < m_options.capacity; });
     m_jobs.push_back(std::move(job));
     lock.unlock();
     m_changed.notify_all();
-    return steady_s() - t0;
+    return steady_clock_s() - t0;
 }
 
 void OrderedWorker::drain() {
@@ -51,7 +45,7 @@ size_t OrderedWorker::queued() const {
 
 double OrderedWorker::busy_s() const {
     const std::lock_guard lock(m_mutex);
-    return m_running_job ? steady_s() - m_job_started_s : 0.0;
+    return m_running_job ? steady_clock_s() - m_job_started_s : 0.0;
 }
 
 int OrderedWorker::nice_value() const {
@@ -84,7 +78,7 @@ void OrderedWorker::run() {
         Job job = std::move(m_jobs.front());
         m_jobs.pop_front();
         m_running_job = true;
-        m_job_started_s = steady_s();
+        m_job_started_s = steady_clock_s();
         lock.unlock();
         m_changed.notify_all(); // a place in the queue is free
         try {

@@ -31,10 +31,6 @@ storage::GrowthDb open_db(const Config& c) {
     return storage::GrowthDb::open(c.storage.db_file());
 }
 
-double steady_s() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 storage::Instant now_instant() {
     const double s = wall_clock_s();
     return {s, utc_text(s)};
@@ -139,7 +135,7 @@ ScanDaemon::ScanDaemon(Config config, Notifier& notifier, const std::atomic<bool
     m_run_id = run.run_id;
     if (const auto range = m_db.scan_time_range())
         m_last_started_s = range->second;
-    m_alive_marked_s = steady_s();
+    m_alive_marked_s = steady_clock_s();
     if (run.downtime)
         spdlog::warn("not running from {} to {} ({:.0f} s): {}", run.downtime->slot_at, run.downtime->ended_at,
                      run.downtime->ended_s - run.downtime->slot_s, run.downtime->reason);
@@ -285,17 +281,19 @@ double ScanDaemon::bed_clock_s(double wall_s) const {
 void ScanDaemon::drain() { m_worker.drain(); }
 
 void ScanDaemon::heartbeat() {
-    const double now_s = steady_s();
+    const double now_s = steady_clock_s();
     if (now_s - m_alive_marked_s < kAliveEvery_s || m_scans_in_flight.load() > 0 || m_worker.queued() > 0)
         return;
     m_alive_marked_s = now_s;
-    m_worker.submit([this] {
-        try {
-            m_db.mark_alive(m_run_id, now_instant());
-        } catch (const std::exception& e) {
-            spdlog::warn("run not marked alive: {}", e.what());
-        }
-    });
+    m_worker.submit([this] { mark_alive(); });
+}
+
+void ScanDaemon::mark_alive() {
+    try {
+        m_db.mark_alive(m_run_id, now_instant());
+    } catch (const std::exception& e) {
+        spdlog::warn("run not marked alive: {}", e.what());
+    }
 }
 
 void ScanDaemon::end_run() {
@@ -430,11 +428,7 @@ CaptureReport ScanDaemon::scan(double slot_s) {
                 }
             }
             set_activity(&Activity::processing, "");
-            try {
-                m_db.mark_alive(m_run_id, now_instant());
-            } catch (const std::exception& e) {
-                spdlog::warn("run not marked alive: {}", e.what());
-            }
+            mark_alive();
             if (m_reserve.bytes() > 0 && !m_reserve.held() &&
                 m_reserve.ensure(free_bytes(config.storage.state_dir), config.storage.min_free_mb * 1e6))
                 spdlog::info("storage: free space is back; the {:.1f} MB reserve is held again",

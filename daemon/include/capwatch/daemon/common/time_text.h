@@ -12,5 +12,7 @@ std::string utc_text(double epoch_s);
 std::optional<double> parse_utc(const std::string& text);
 // The wall clock now, seconds since the epoch.
 double wall_clock_s();
+// The monotonic clock now, in seconds (for intervals only).
+double steady_clock_s();
 
 } // namespace capwatch::app

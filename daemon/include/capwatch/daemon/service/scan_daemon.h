@@ -105,6 +105,8 @@ public:
 
 private:
     void rebuild_drivers();
+    // On the processing thread: the run's sign of life, now.
+    void mark_alive();
     // The time stamped on scans. On the simulator the bed grows
     // `bed_time_scale` times faster than real time, and the scans' times
     // follow the bed's clock from the first slot on, so histories and growth

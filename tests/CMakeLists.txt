@@ -59,9 +59,14 @@ capwatch_add_test(test_integration
   SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
           integration/test_daemon.cpp integration/test_http_api.cpp integration/test_crash.cpp
-          integration/test_disk_full.cpp integration/test_clock.cpp
+          integration/test_disk_full.cpp integration/test_clock.cpp integration/test_power_cut.cpp
   LIBS capwatch_app SQLite::SQLite3)
 add_dependencies(test_integration capwatch capwatchd)
+# The power-cut model's shim, preloaded into capwatchd (support/powercut.h).
+add_library(capwatch_powercut_shim MODULE powercut/unsynced_loss.cpp)
+target_link_libraries(capwatch_powercut_shim PRIVATE capwatch_warnings ${CMAKE_DL_LIBS})
+target_compile_definitions(test_integration PRIVATE CAPWATCH_POWERCUT_SHIM="$<TARGET_FILE:capwatch_powercut_shim>")
+add_dependencies(test_integration capwatch_powercut_shim)
 
 # MQTT against a real Mosquitto that each test starts on a loopback port, and
 # the farm's store in a throwaway PostgreSQL cluster. Both need the broker or

@@ -2,9 +2,14 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <cerrno>
+#include <cstring>
 #include <fstream>
 #include <random>
 #include <system_error>
+
+#include <fcntl.h>
+#include <unistd.h>
 
 namespace capwatch::storage {
 namespace fs = std::filesystem;
@@ -35,6 +40,33 @@ void StagedOutput::write_image(const std::string& name, const cv::Mat& image) {
     write_image_file(m_staging / name, image);
     m_names.push_back(name);
 }
+
+void sync_path(const fs::path& p) {
+    const int fd = ::open(p.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0)
+        throw IoError(p.string() + ": cannot open to sync: " + std::strerror(errno));
+    const int rc = ::fsync(fd);
+    const int err = errno;
+    ::close(fd);
+    if (rc != 0)
+        throw IoError(p.string() + ": fsync failed: " + std::strerror(err));
+}
+
+namespace {
+// Every regular file below `dir`, then each folder from the deepest up, so
+// a folder's entries are on disk before the entry that names it.
+void sync_tree(const fs::path& dir) {
+    std::vector<fs::path> dirs{dir};
+    for (const auto& e : fs::recursive_directory_iterator(dir)) {
+        if (e.is_directory())
+            dirs.push_back(e.path());
+        else if (e.is_regular_file())
+            sync_path(e.path());
+    }
+    for (auto it = dirs.rbegin(); it != dirs.rend(); ++it)
+        sync_path(*it);
+}
+} // namespace
 
 void write_text_file(const fs::path& p, const std::string& text) {
     std::ofstream out(p, std::ios::binary | std::ios::trunc);
@@ -70,12 +102,15 @@ void write_image_file(const fs::path& p, const cv::Mat& image) {
 }
 
 void StagedOutput::commit() {
+    for (const auto& name : m_names)
+        sync_path(m_staging / name);
     for (const auto& name : m_names) {
         std::error_code ec;
         fs::rename(m_staging / name, m_target / name, ec);
         if (ec)
             throw IoError((m_target / name).string() + ": cannot move into place: " + ec.message());
     }
+    sync_path(m_target);
 }
 
 StagedDir::StagedDir(fs::path final_path) : m_final(std::move(final_path)) {
@@ -98,14 +133,18 @@ StagedDir::~StagedDir() {
     fs::remove_all(m_staging, ec);
 }
 
+void StagedDir::sync() const { sync_tree(m_staging); }
+
 void StagedDir::commit() {
     std::error_code ec;
     if (fs::exists(m_final, ec))
         throw IoError(m_final.string() + ": already exists");
+    sync();
     fs::rename(m_staging, m_final, ec);
     if (ec)
         throw IoError(m_final.string() + ": cannot move " + m_staging.string() + " into place: " + ec.message());
     m_committed = true;
+    sync_path(m_final.parent_path());
 }
 
 void StagedDir::commit_replacing() {
@@ -114,6 +153,7 @@ void StagedDir::commit_replacing() {
         commit();
         return;
     }
+    sync();
     const fs::path old = m_staging.string() + ".old";
     fs::rename(m_final, old, ec);
     if (ec)
@@ -125,6 +165,7 @@ void StagedDir::commit_replacing() {
         throw IoError(m_final.string() + ": cannot move " + m_staging.string() + " into place: " + ec.message());
     }
     m_committed = true;
+    sync_path(m_final.parent_path());
     fs::remove_all(old, ec);
 }
 

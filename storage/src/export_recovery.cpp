@@ -88,6 +88,13 @@ StagingRecovery recover_staging(const fs::path& parent,
         fs::remove_all(path, ec);
         ++r.removed;
     }
+    if (!r.completed.empty() || !r.restored.empty()) {
+        try {
+            sync_path(parent); // the renames above, on disk before anything new is written
+        } catch (const IoError&) {
+            // Not fatal: a power cut now repeats this same recovery at the next start.
+        }
+    }
     return r;
 }
 

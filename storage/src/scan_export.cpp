@@ -185,13 +185,16 @@ void write_scan_export(const fs::path& root, const ScanExport& scan, const std::
     // whole) before the transaction, so a crash after the commit leaves a
     // folder that recover_exports() moves into place, and a crash before it
     // one that it removes.
+    // Synced before the commit: a power cut after it must find it whole.
     write_text_file(dir.path() / "scan.json", timed_json());
+    dir.sync();
     crash_point("export.staged");
     if (before_commit) {
         before_commit();
         crash_point("db.committed");
         // The store time again, now with the transaction in it.
         write_text_file(dir.path() / "scan.json.new", timed_json());
+        sync_path(dir.path() / "scan.json.new");
         fs::rename(dir.path() / "scan.json.new", dir.path() / "scan.json", ec);
         if (ec)
             throw IoError((dir.path() / "scan.json").string() + ": cannot replace: " + ec.message());

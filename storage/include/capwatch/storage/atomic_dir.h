@@ -2,7 +2,9 @@
 // Output that appears whole or not at all: files are written into a staging
 // folder beside the target and renamed into place only once all of them are
 // written, so a failure (bad input found late, full disk) leaves no partial
-// output behind.
+// output behind. Before a rename the staged files and their folder are
+// fsynced, and after it the parent folder, so what a power cut leaves in
+// place is whole too (tests/integration/test_power_cut.cpp).
 
 #include "capwatch/storage/errors.h"
 
@@ -27,7 +29,7 @@ public:
     void write_text(const std::string& name, const std::string& text);
     // PNG (lossless) or JPEG by the name's extension; throws IoError.
     void write_image(const std::string& name, const cv::Mat& image);
-    // Moves every staged file into the target (each by rename).
+    // Syncs, then moves every staged file into the target (each by rename).
     void commit();
 
 private:
@@ -46,7 +48,9 @@ public:
     StagedDir& operator=(const StagedDir&) = delete;
 
     const std::filesystem::path& path() const { return m_staging; }
-    void commit(); // throws IoError if the final folder exists or the rename fails
+    // fsyncs every file in the staging folder, and the folders themselves.
+    void sync() const;
+    void commit(); // syncs; throws IoError if the final folder exists or the rename fails
     // Replaces an existing final folder: the old one is moved aside, the new
     // one renamed in, then the old one removed (a reader sees old or new).
     void commit_replacing();
@@ -78,7 +82,10 @@ StagingRecovery recover_staging(
     const std::filesystem::path& parent,
     const std::function<bool(const std::string& name, const std::filesystem::path& staged)>& complete);
 
-// Plain writes that throw IoError naming the file.
+// fsync() of a file or folder; throws IoError naming it.
+void sync_path(const std::filesystem::path& path);
+
+// Plain writes that throw IoError naming the file (not synced).
 void write_text_file(const std::filesystem::path& file, const std::string& text);
 void write_image_file(const std::filesystem::path& file, const cv::Mat& image);
 

@@ -63,10 +63,16 @@ capwatch_add_test(test_integration
   LIBS capwatch_app SQLite::SQLite3)
 add_dependencies(test_integration capwatch capwatchd)
 # The power-cut model's shim, preloaded into capwatchd (support/powercut.h).
-add_library(capwatch_powercut_shim MODULE powercut/unsynced_loss.cpp)
+add_library(capwatch_powercut_shim MODULE shims/unsynced_loss.cpp)
 target_link_libraries(capwatch_powercut_shim PRIVATE capwatch_warnings ${CMAKE_DL_LIBS})
 target_compile_definitions(test_integration PRIVATE CAPWATCH_POWERCUT_SHIM="$<TARGET_FILE:capwatch_powercut_shim>")
 add_dependencies(test_integration capwatch_powercut_shim)
+# A small file system without a mount (test_disk_full.cpp).
+add_library(capwatch_smalldisk_shim MODULE shims/small_disk.cpp)
+target_include_directories(capwatch_smalldisk_shim PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(capwatch_smalldisk_shim PRIVATE capwatch_warnings ${CMAKE_DL_LIBS})
+target_compile_definitions(test_integration PRIVATE CAPWATCH_SMALLDISK_SHIM="$<TARGET_FILE:capwatch_smalldisk_shim>")
+add_dependencies(test_integration capwatch_smalldisk_shim)
 
 # MQTT against a real Mosquitto that each test starts on a loopback port, and
 # the farm's store in a throwaway PostgreSQL cluster. Both need the broker or

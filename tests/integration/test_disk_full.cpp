@@ -1,17 +1,19 @@
-// A full disk, on a real small file system: a 24 MB tmpfs mounted for the
-// test (it needs CAP_SYS_ADMIN, which CI's root has; elsewhere the case
-// says it did not run).
+// A full disk: a 24 MB tmpfs mounted for the test (it needs CAP_SYS_ADMIN,
+// which CI's root has; elsewhere the case says it did not run), and the
+// same 24 MB through the small-disk shim, which runs everywhere.
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
 
 #include "daemon_process.h"
 #include "temp_dir.h"
+#include "tree_bytes.h"
 
 #include <catch2/catch.hpp>
 
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <fstream>
 
 #include <sys/mount.h>
 
@@ -25,11 +27,18 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// A small file system at `dir`: a real tmpfs where the test may mount one
+// (CAP_SYS_ADMIN, which CI's root has), and in every case also the
+// small-disk shim (tests/shims/small_disk.cpp) preloaded into capwatchd,
+// which fakes the same size through statvfs() and ENOSPC.
 class SmallFileSystem {
 public:
-    SmallFileSystem(const fs::path& dir, const std::string& size) : m_dir(dir) {
+    SmallFileSystem(const fs::path& dir, std::uintmax_t bytes, bool shim) : m_dir(dir), m_bytes(bytes), m_shim(shim) {
         fs::create_directories(dir);
-        m_mounted = ::mount("capwatch-test", dir.c_str(), "tmpfs", 0, ("size=" + size).c_str()) == 0;
+        if (shim)
+            return;
+        m_mounted =
+            ::mount("capwatch-test", dir.c_str(), "tmpfs", 0, ("size=" + std::to_string(bytes)).c_str()) == 0;
         if (!m_mounted)
             m_error = std::strerror(errno);
     }
@@ -39,26 +48,47 @@ public:
     }
     SmallFileSystem(const SmallFileSystem&) = delete;
     SmallFileSystem& operator=(const SmallFileSystem&) = delete;
-    bool mounted() const { return m_mounted; }
+    bool usable() const { return m_shim || m_mounted; }
     const std::string& error() const { return m_error; }
+    std::vector<std::pair<std::string, std::string>> env() const {
+        if (!m_shim)
+            return {};
+        return {{"LD_PRELOAD", CAPWATCH_SMALLDISK_SHIM},
+                {"CAPWATCH_SMALLDISK_ROOT", m_dir.string()},
+                {"CAPWATCH_SMALLDISK_BYTES", std::to_string(m_bytes)},
+                {"ASAN_OPTIONS", "verify_asan_link_order=0"}};
+    }
+    // Another writer takes every free byte but `leave`: the bytes written.
+    size_t fill(const fs::path& file, size_t leave = 0) const {
+        size_t total = 0;
+        if (m_shim) {
+            const std::uintmax_t used = capwatch::testing::tree_bytes(m_dir.c_str());
+            total = used < m_bytes ? static_cast<size_t>(m_bytes - used) : 0;
+            total = total > leave ? total - leave : 0;
+            std::ofstream(file, std::ios::binary).close();
+            fs::resize_file(file, total); // sparse, but counted whole here
+            return total;
+        }
+        std::FILE* f = std::fopen(file.c_str(), "wb");
+        REQUIRE(f);
+        const std::vector<char> block(1 << 12, 0);
+        while (std::fwrite(block.data(), 1, block.size(), f) == block.size() && std::fflush(f) == 0)
+            total += block.size();
+        std::fclose(f);
+        if (leave > 0) {
+            total = total > leave ? total - leave : 0;
+            fs::resize_file(file, total);
+        }
+        return total;
+    }
 
 private:
     fs::path m_dir;
+    std::uintmax_t m_bytes;
+    bool m_shim;
     bool m_mounted = false;
     std::string m_error;
 };
-
-// Writes zeros to `file` until the file system refuses; the bytes written.
-size_t fill(const fs::path& file) {
-    std::FILE* f = std::fopen(file.c_str(), "wb");
-    REQUIRE(f);
-    const std::vector<char> block(1 << 12, 0);
-    size_t total = 0;
-    while (std::fwrite(block.data(), 1, block.size(), f) == block.size() && std::fflush(f) == 0)
-        total += block.size();
-    std::fclose(f);
-    return total;
-}
 
 size_t count_containing(const std::vector<std::string>& messages, const std::string& text) {
     return static_cast<size_t>(std::count_if(messages.begin(), messages.end(),
@@ -67,13 +97,16 @@ size_t count_containing(const std::vector<std::string>& messages, const std::str
 
 } // namespace
 
-TEST_CASE("capwatchd on a small file system: raw frames go before the store, a full disk records each scan as "
-          "failed with its frames, and it recovers",
+TEST_CASE("capwatchd on a small file system (a tmpfs, and the small-disk shim): raw frames go before the store, a "
+          "full disk records each scan as failed with its frames, and it recovers",
           "[cli][daemon][disk]") {
+    const bool shim = GENERATE(false, true);
+    INFO((shim ? "the small-disk shim" : "a real tmpfs"));
     TempDir dir("disk-full");
-    const SmallFileSystem small(dir / "small", "24m");
-    if (!small.mounted()) {
-        WARN("not run: a tmpfs cannot be mounted here (" << small.error() << "); it needs CAP_SYS_ADMIN");
+    const SmallFileSystem small(dir / "small", 24u << 20, shim);
+    if (!small.usable()) {
+        WARN("a tmpfs cannot be mounted here (" << small.error()
+                                                << "; it needs CAP_SYS_ADMIN): only the shim's case runs");
         return;
     }
     const fs::path state = dir / "small" / "state";
@@ -84,7 +117,7 @@ TEST_CASE("capwatchd on a small file system: raw frames go before the store, a f
         // stored whole.
         const fs::path cfg = write_config(dir.path(), "raw.yaml", rig, "small/state",
                                           "  min_free_mb: 6\n  reserve_mb: 1\n  raw_frames:\n    keep: true\n");
-        Daemon d({"--config", cfg.string(), "--cycles", "8"}, "", dir / "raw.txt", false);
+        Daemon d({"--config", cfg.string(), "--cycles", "8"}, "", dir / "raw.txt", false, small.env());
         REQUIRE(d.wait(std::chrono::seconds(120)) == 0);
         const std::string log = read_file(dir / "raw.txt");
         INFO(log);
@@ -99,12 +132,11 @@ TEST_CASE("capwatchd on a small file system: raw frames go before the store, a f
     const fs::path cfg = write_config(dir.path(), "rig.yaml", rig, "small/state",
                                       "  min_free_mb: 6\n  reserve_mb: 1\n  exports:\n    max_mb: 0.001\n");
     NotifySocket sock(dir / "notify.sock");
-    Daemon d({"--config", cfg.string(), "--cycles", "30"}, sock.path(), dir / "log.txt", false);
+    Daemon d({"--config", cfg.string(), "--cycles", "30"}, sock.path(), dir / "log.txt", false, small.env());
     REQUIRE(sock.wait_for("last scan 000010", std::chrono::seconds(120)));
     // Something else fills the disk to 2 MB from full: under the floor,
     // with nothing left to free. Scans keep their rows and lose their export.
-    const size_t hog_bytes = fill(dir / "small" / "hog");
-    fs::resize_file(dir / "small" / "hog", hog_bytes - 2000000);
+    const size_t hog_bytes = small.fill(dir / "small" / "hog", 2000000);
     const auto rows_only = [&] {
         for (const auto& s : capwatch::storage::GrowthDb::open(state / "growth.db", true).scans())
             if (s.reason.find("export not written: disk full") != std::string::npos)
@@ -116,7 +148,7 @@ TEST_CASE("capwatchd on a small file system: raw frames go before the store, a f
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
     CHECK(rows_only());
     // Then to the last byte, for three scans.
-    fill(dir / "small" / "hog2");
+    small.fill(dir / "small" / "hog2");
     until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
     while (count_containing(sock.drain(), " failed (") < 3 && std::chrono::steady_clock::now() < until)
         std::this_thread::sleep_for(std::chrono::milliseconds(20));

@@ -1,6 +1,6 @@
 #pragma once
 // A power cut, modelled in user space for the tests (the shim is
-// tests/powercut/unsynced_loss.cpp, preloaded into the process under test).
+// tests/shims/unsynced_loss.cpp, preloaded into the process under test).
 //
 // What it models: a file's data reaches the disk only when the process
 // fsyncs it. After the process is killed, cut() puts every file under the

@@ -22,6 +22,23 @@ if(CAPWATCH_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# GCC sanitizers for the whole tree: `make test SANITIZE=address,undefined`
+# builds into build-san-address-undefined and runs every test there;
+# SANITIZE=thread does the same with ThreadSanitizer. The system libraries
+# (OpenCV, SQLite, yaml-cpp) stay uninstrumented.
+set(CAPWATCH_SANITIZE "" CACHE STRING "Comma-separated GCC sanitizers (address,undefined or thread)")
+if(CAPWATCH_SANITIZE)
+  if(CAPWATCH_FUZZ)
+    message(FATAL_ERROR "CAPWATCH_SANITIZE and CAPWATCH_FUZZ are separate builds")
+  endif()
+  add_compile_options(-fsanitize=${CAPWATCH_SANITIZE} -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=${CAPWATCH_SANITIZE})
+  if(CAPWATCH_SANITIZE MATCHES "undefined")
+    # A UB report is a failure, not a line in the log.
+    add_compile_options(-fno-sanitize-recover=undefined)
+  endif()
+endif()
+
 # Every target gets the same warning set; third-party headers come in as
 # SYSTEM includes through their imported targets, so they do not trip it.
 add_library(capwatch_warnings INTERFACE)
@@ -32,6 +49,12 @@ target_compile_options(capwatch_warnings INTERFACE -Wall -Wextra -Wshadow -Wnon-
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_GREATER_EQUAL 12
    AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
   target_compile_options(capwatch_warnings INTERFACE -Wno-restrict)
+endif()
+# GCC's instrumentation defeats its flow analysis: -Wmaybe-uninitialized
+# then fires inside libstdc++'s <regex> (its manual warns of false
+# positives under -fsanitize).
+if(CAPWATCH_SANITIZE)
+  target_compile_options(capwatch_warnings INTERFACE -Wno-maybe-uninitialized)
 endif()
 if(CAPWATCH_WERROR)
   target_compile_options(capwatch_warnings INTERFACE -Werror)

@@ -9,6 +9,13 @@
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot
 #   make cross-test  run the unit tests of the cross build under qemu
 
+# SANITIZE=address,undefined (or thread): the same targets, built with GCC's
+# sanitizers into their own folder.
+SANITIZE  ?=
+ifneq ($(SANITIZE),)
+BUILD     ?= build-san-$(subst $(comma),-,$(SANITIZE))
+CMAKE_ARGS += -DCAPWATCH_SANITIZE=$(SANITIZE)
+endif
 BUILD     ?= build
 CROSS     ?= build-aarch64
 SYSROOT   ?= $(CURDIR)/build/sysroot-arm64
@@ -17,6 +24,7 @@ DEMO      ?= $(CURDIR)/demo
 DEMO_CYCLES ?= 15
 SERVE     ?= 0
 CMAKE_ARGS ?=
+comma     := ,
 
 .PHONY: all deps configure build demo test test-under-load fuzz soak bench bench-farm cross cross-deps cross-test clean
 

@@ -52,11 +52,17 @@ TEST_CASE("capwatchd: scans before the clock is synchronised are marked, and a b
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--cycles", "16"}, sock.path(), dir / "log.txt", false,
              {{"CAPWATCH_CLOCK_OFFSET_FILE", offset.string()}});
-    REQUIRE(sock.wait_for("last scan 000003", std::chrono::seconds(120)));
+    // The daemon's log comes with a wait that fails.
+    const auto reach = [&](const std::string& scan) {
+        const bool reached = sock.wait_for("last scan " + scan, std::chrono::seconds(120));
+        INFO("waiting for scan " << scan << "\n" << read_file(dir / "log.txt"));
+        REQUIRE(reached);
+    };
+    reach("000003");
     std::ofstream(synced) << ""; // timesyncd has synchronised
-    REQUIRE(sock.wait_for("last scan 000006", std::chrono::seconds(120)));
+    reach("000006");
     std::ofstream(offset) << "-3600\n"; // the clock jumps back an hour
-    REQUIRE(sock.wait_for("last scan 000010", std::chrono::seconds(120)));
+    reach("000010");
     std::ofstream(offset) << "0\n"; // and is put right
     const int rc = d.wait(std::chrono::seconds(120));
     const std::string log = read_file(dir / "log.txt");

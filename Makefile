@@ -3,7 +3,8 @@
 #   make demo    simulate a few scans, stitch, segment, score and track them; run capwatchd on the simulator
 #                for 15 sped-up cycles as one room of a farm (its own broker and PostgreSQL, capwatch farm
 #                printing the plan), then the harvest list and one history (SERVE=1: keep it running)
-#   make test    build and run every test
+#   make test    build and run every test (SANITIZE=address,undefined or thread: with GCC's sanitizers)
+#   make test-under-load / make fuzz / make soak   the same beside CPU hogs; libFuzzer; a simulated week
 #   make bench   speed and accuracy figures (medians)
 #   make bench-farm  50 rooms through one broker into one PostgreSQL, and the plan query at a year
 #   make cross   build for the Jetson (aarch64) against a Debian 12 sysroot

@@ -15,6 +15,14 @@ if(CMAKE_CROSSCOMPILING)
   set(CAPWATCH_TEST_SPEC "~[sim]~[cli]")
 endif()
 
+# Under ThreadSanitizer every test (and the capwatchd it starts) reads the
+# suppressions for the uninstrumented system libraries.
+set(CAPWATCH_TEST_PROPERTIES TIMEOUT 900)
+if(CAPWATCH_SANITIZE MATCHES "thread")
+  list(APPEND CAPWATCH_TEST_PROPERTIES ENVIRONMENT
+       "TSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/sanitizers/tsan.supp")
+endif()
+
 # capwatch_add_test(NAME SOURCES a.cpp b.cpp LIBS lib...)
 function(capwatch_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS" ${ARGN})
@@ -34,7 +42,7 @@ function(capwatch_add_test name)
     CAPWATCH_CLI="$<TARGET_FILE:capwatch>"
     CAPWATCH_DAEMON="$<TARGET_FILE:capwatchd>")
   catch_discover_tests(${name} TEST_PREFIX "${name}: " TEST_SPEC ${CAPWATCH_TEST_SPEC}
-                       PROPERTIES TIMEOUT 900)
+                       PROPERTIES ${CAPWATCH_TEST_PROPERTIES})
 endfunction()
 
 capwatch_add_test(test_storage

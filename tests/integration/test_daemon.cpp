@@ -378,10 +378,15 @@ TEST_CASE("capwatchd: a database held by another process mid-run delays a scan's
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--cycles", "3"}, sock.path(), dir / "log.txt", false);
     REQUIRE(sock.wait_for("last scan 000001", std::chrono::seconds(60)));
-    // A person's sqlite3 shell takes the write lock for 10 s: longer than
-    // one 5 s busy timeout, shorter than the three a store gets.
+    // A person's sqlite3 shell takes the write lock and holds it past one
+    // 5 s busy timeout (until the daemon says it tries again; a fixed hold
+    // is not enough where the capture alone takes 5 s), short of the three
+    // a store gets.
     WriteLock other(dir / "state" / "growth.db");
-    std::this_thread::sleep_for(std::chrono::seconds(10));
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(90);
+    while (read_file(dir / "log.txt").find("trying again") == std::string::npos &&
+           std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(100));
     other.release();
     const int rc = d.wait(std::chrono::seconds(60));
     const std::string log = read_file(dir / "log.txt");

@@ -109,3 +109,39 @@ TEST_CASE("eval: caps under 80 mm2 visible are neither misses nor false positive
     CHECK(missed.at50.fn == 0); // and not a miss either
     CHECK(missed.at50.tp == 1);
 }
+
+TEST_CASE("eval: centre errors by ninth of the bed show a mosaic squeezed in x as opposite signs", "[eval]") {
+    // Nine caps, one in the middle of each ninth of the 200 x 100 mm truth.
+    std::vector<cv::Point3i> discs;
+    for (int row = 0; row < 3; ++row)
+        for (int col = 0; col < 3; ++col)
+            discs.push_back({33 + 67 * col, 17 + 33 * row, 16});
+    const auto gt = truth_with(discs);
+    auto pred = prediction_of(gt, 1.0);
+    // A mosaic squeezed by 2 % about the middle of the bed: the left
+    // column lands too far right and the right column too far left.
+    const double mid_x = gt.raster.x0_mm + 100.0;
+    for (auto& m : pred.mushrooms)
+        for (const auto& g : gt.mushrooms)
+            if (g.id + 100 == m.id)
+                m.x_mm = mid_x + 0.98 * (g.x_mm - mid_x), m.y_mm = g.y_mm;
+    const auto s = score_scan(gt, pred);
+    REQUIRE(s.centre_errors.size() == 9);
+    capwatch::app::EvalSummary summary;
+    summary.add(s);
+    const auto grid = summary.regions();
+    for (int row = 0; row < 3; ++row) {
+        INFO("row " << row);
+        const auto& left = grid.cells[static_cast<size_t>(row * 3)];
+        const auto& middle = grid.cells[static_cast<size_t>(row * 3 + 1)];
+        const auto& right = grid.cells[static_cast<size_t>(row * 3 + 2)];
+        CHECK(left.caps == 1);
+        CHECK(left.mean_dx_mm == Approx(0.02 * 66.5).margin(0.01));
+        CHECK(right.mean_dx_mm == Approx(-0.02 * 67.5).margin(0.01));
+        CHECK(std::abs(middle.mean_dx_mm) < 0.05);
+        CHECK(left.mean_dy_mm == Approx(0.0).margin(1e-9));
+    }
+    CHECK(grid.cells[0].x0_mm == Approx(-100.0));
+    CHECK(grid.cells[8].y1_mm == Approx(50.0));
+    CHECK(grid.worst_mae_mm() == Approx(0.02 * 67.5).margin(0.01));
+}

@@ -291,6 +291,20 @@ int run_eval(const Config&, const EvalOptions& opt) {
         j["height_bias_mm"] = mean_of(summary.height_error_mm);
         j["centroid_mae_mm"] = EvalSummary::mae(summary.centroid_error_mm);
         j["centroid_median_mm"] = median_abs(summary.centroid_error_mm);
+        const RegionGrid grid = summary.regions();
+        auto& regions = j["centre_by_region"] = nlohmann::ordered_json::array();
+        for (size_t k = 0; k < grid.cells.size(); ++k) {
+            const RegionCell& c = grid.cells[k];
+            regions.push_back({{"row", k / 3},
+                               {"col", k % 3},
+                               {"x_mm", {c.x0_mm, c.x1_mm}},
+                               {"y_mm", {c.y0_mm, c.y1_mm}},
+                               {"caps", c.caps},
+                               {"mean_dx_mm", c.mean_dx_mm},
+                               {"mean_dy_mm", c.mean_dy_mm},
+                               {"mae_mm", c.mae_mm}});
+        }
+        j["centre_worst_region_mae_mm"] = grid.worst_mae_mm();
         if (summary.scans.size() > 1 && tracked) {
             const TrackingFigures t = summary.tracking();
             j["tracking"] = {{"truth_tracks", t.truth_tracks},
@@ -334,6 +348,26 @@ int run_eval(const Config&, const EvalOptions& opt) {
                 mean_of(summary.height_error_mm));
     std::printf("  %-22s MAE %6.2f mm  (median %.2f mm)\n", "cap centre", EvalSummary::mae(summary.centroid_error_mm),
                 median_abs(summary.centroid_error_mm));
+    // Signed centre error (export - truth) by ninth of the bed, +y rows last.
+    const RegionGrid grid = summary.regions();
+    std::printf("\n  cap centre by region (export - truth, mm: dx dy | MAE, caps)\n  %19s", "");
+    for (int c = 0; c < 3; ++c)
+        std::printf("   x %7.0f..%-15.0f", grid.cells[static_cast<size_t>(c)].x0_mm,
+                    grid.cells[static_cast<size_t>(c)].x1_mm);
+    std::printf("\n");
+    for (int r = 0; r < 3; ++r) {
+        std::printf("    y %7.0f..%-7.0f", grid.cells[static_cast<size_t>(r * 3)].y0_mm,
+                    grid.cells[static_cast<size_t>(r * 3)].y1_mm);
+        for (int col = 0; col < 3; ++col) {
+            const RegionCell& c = grid.cells[static_cast<size_t>(r * 3 + col)];
+            if (c.caps == 0)
+                std::printf("   %-27s", "(no caps)");
+            else
+                std::printf("   %+5.2f %+5.2f | %4.2f, %5ld", c.mean_dx_mm, c.mean_dy_mm, c.mae_mm, c.caps);
+        }
+        std::printf("\n");
+    }
+    std::printf("    worst region: MAE %.2f mm\n", grid.worst_mae_mm());
     if (summary.scans.size() > 1 && !tracked)
         std::printf("\n  tracking: not scored, these exports are untracked (capwatch replay writes tracked ones)\n");
     if (summary.scans.size() > 1 && tracked) {

@@ -71,6 +71,10 @@ ScanScore score_scan(const storage::GroundTruth& truth, const storage::ScanExpor
                      double ignore_area_mm2) {
     ScanScore s;
     s.scan_id = prediction.scan_id;
+    s.bed_x0_mm = truth.raster.x0_mm;
+    s.bed_x1_mm = truth.raster.x0_mm + truth.labels.cols * truth.raster.mm_per_px_x;
+    s.bed_y0_mm = truth.raster.y0_mm;
+    s.bed_y1_mm = truth.raster.y0_mm + truth.labels.rows * truth.raster.mm_per_px_y;
     const cv::Mat1w gt = truth.labels;
     const cv::Mat1w pred = resample_labels(prediction.labels, prediction.raster, truth.raster, gt.size());
     const double px_mm2 = truth.raster.mm_per_px_x * truth.raster.mm_per_px_y;
@@ -132,6 +136,7 @@ ScanScore score_scan(const storage::GroundTruth& truth, const storage::ScanExpor
                     s.diameter_error_mm.push_back(g.cap_diameter_mm - p.cap_diameter_mm);
                     s.height_error_mm.push_back(g.cap_height_mm - p.cap_height_mm);
                     s.centroid_error_mm.push_back(std::hypot(g.x_mm - p.x_mm, g.y_mm - p.y_mm));
+                    s.centre_errors.push_back({g.x_mm, g.y_mm, p.x_mm - g.x_mm, p.y_mm - g.y_mm});
                 }
             }
         }
@@ -177,7 +182,52 @@ void EvalSummary::add(ScanScore score) {
     append(diameter_error_mm, score.diameter_error_mm);
     append(height_error_mm, score.height_error_mm);
     append(centroid_error_mm, score.centroid_error_mm);
+    centre_errors.insert(centre_errors.end(), score.centre_errors.begin(), score.centre_errors.end());
+    if (scans.empty()) {
+        bed_x0_mm = score.bed_x0_mm, bed_x1_mm = score.bed_x1_mm;
+        bed_y0_mm = score.bed_y0_mm, bed_y1_mm = score.bed_y1_mm;
+    } else {
+        bed_x0_mm = std::min(bed_x0_mm, score.bed_x0_mm), bed_x1_mm = std::max(bed_x1_mm, score.bed_x1_mm);
+        bed_y0_mm = std::min(bed_y0_mm, score.bed_y0_mm), bed_y1_mm = std::max(bed_y1_mm, score.bed_y1_mm);
+    }
     scans.push_back(std::move(score));
+}
+
+RegionGrid region_grid(const std::vector<CentreError>& errors, double x0_mm, double x1_mm, double y0_mm,
+                       double y1_mm) {
+    RegionGrid grid;
+    const double w = (x1_mm - x0_mm) / 3.0, h = (y1_mm - y0_mm) / 3.0;
+    for (int row = 0; row < 3; ++row)
+        for (int col = 0; col < 3; ++col) {
+            RegionCell& c = grid.cells[static_cast<size_t>(row * 3 + col)];
+            c.x0_mm = x0_mm + col * w, c.x1_mm = x0_mm + (col + 1) * w;
+            c.y0_mm = y0_mm + row * h, c.y1_mm = y0_mm + (row + 1) * h;
+        }
+    if (w <= 0 || h <= 0)
+        return grid;
+    for (const CentreError& e : errors) {
+        const int col = std::clamp(static_cast<int>((e.x_mm - x0_mm) / w), 0, 2);
+        const int row = std::clamp(static_cast<int>((e.y_mm - y0_mm) / h), 0, 2);
+        RegionCell& c = grid.cells[static_cast<size_t>(row * 3 + col)];
+        ++c.caps;
+        c.mean_dx_mm += e.dx_mm;
+        c.mean_dy_mm += e.dy_mm;
+        c.mae_mm += std::hypot(e.dx_mm, e.dy_mm);
+    }
+    for (RegionCell& c : grid.cells)
+        if (c.caps > 0) {
+            const double n = static_cast<double>(c.caps);
+            c.mean_dx_mm /= n, c.mean_dy_mm /= n, c.mae_mm /= n;
+        }
+    return grid;
+}
+
+double RegionGrid::worst_mae_mm() const {
+    double worst = 0;
+    for (const RegionCell& c : cells)
+        if (c.caps > 0)
+            worst = std::max(worst, c.mae_mm);
+    return worst;
 }
 
 TrackingFigures EvalSummary::tracking() const {

@@ -13,6 +13,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <array>
 #include <string>
 #include <utility>
 #include <vector>
@@ -34,6 +35,30 @@ struct MatchCounts {
     }
 };
 
+// Where a matched cap's centre was exported relative to the truth: the
+// truth's position, and the export's minus the truth's (dx > 0: exported
+// too far along +x).
+struct CentreError {
+    double x_mm = 0, y_mm = 0;
+    double dx_mm = 0, dy_mm = 0;
+};
+
+// The bed's extent (the truth's raster) cut in 3 x 3, and the centre errors
+// of the caps whose truth lies in each cell: a stitcher that squeezes or
+// shears the mosaic shows as opposite signs on opposite sides.
+struct RegionCell {
+    double x0_mm = 0, x1_mm = 0, y0_mm = 0, y1_mm = 0;
+    long caps = 0;
+    double mean_dx_mm = 0, mean_dy_mm = 0; // signed bias
+    double mae_mm = 0;                     // mean distance
+};
+struct RegionGrid {
+    std::array<RegionCell, 9> cells; // row-major: row 0 at the lowest y, column 0 at the lowest x
+    double worst_mae_mm() const;     // over the cells holding caps
+};
+RegionGrid region_grid(const std::vector<CentreError>& errors, double x0_mm, double x1_mm, double y0_mm,
+                       double y1_mm);
+
 struct ScanScore {
     std::string scan_id;
     long gt_caps = 0;        // caps visible in the truth
@@ -43,6 +68,8 @@ struct ScanScore {
     MatchCounts pixels;      // cap pixels over the bed region (the paper's Sec. 2.5.2)
     // Matched caps at IoU >= 0.5, truth minus prediction.
     std::vector<double> diameter_error_mm, height_error_mm, centroid_error_mm;
+    std::vector<CentreError> centre_errors;   // the same caps, signed
+    double bed_x0_mm = 0, bed_x1_mm = 0, bed_y0_mm = 0, bed_y1_mm = 0; // the truth raster's extent
     std::vector<std::pair<int, int>> matches; // (truth id, export id) at IoU >= 0.5
     std::vector<int> false_positive_ids;      // export ids matched to nothing at 0.5
     std::vector<int> missed_ids;              // truth ids not found at 0.5
@@ -76,7 +103,10 @@ struct EvalSummary {
     MatchCounts at50, at70, pixels;
     long gt_caps = 0, ignored_caps = 0, predicted = 0;
     std::vector<double> diameter_error_mm, height_error_mm, centroid_error_mm;
+    std::vector<CentreError> centre_errors;
+    double bed_x0_mm = 0, bed_x1_mm = 0, bed_y0_mm = 0, bed_y1_mm = 0; // union over the scans
     void add(ScanScore score);
+    RegionGrid regions() const { return region_grid(centre_errors, bed_x0_mm, bed_x1_mm, bed_y0_mm, bed_y1_mm); }
     static double mae(const std::vector<double>& errors);
     TrackingFigures tracking() const;
 };

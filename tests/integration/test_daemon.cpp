@@ -157,6 +157,34 @@ TEST_CASE("capwatchd on the simulator: a restart carries the bed clock on, so st
     CHECK(range->second == Approx(t.back()));
 }
 
+TEST_CASE("capwatchd on the simulator with the bed clock at wall time: a restart carries the bed's age on",
+          "[cli][daemon]") {
+    TempDir dir("capwatchd-restart");
+    const fs::path cfg = write_config(dir.path(), "rig.yaml",
+                                      capwatch::testing::fast_rig_yaml(1.0) + "schedule:\n  interval_min: 0.01\n");
+    std::vector<std::string> logs;
+    for (int run = 0; run < 2; ++run) {
+        const fs::path log = dir / ("log" + std::to_string(run) + ".txt");
+        Daemon d({"--config", cfg.string(), "--cycles", "2"}, "", log, false);
+        INFO(read_file(log));
+        REQUIRE(d.wait(std::chrono::seconds(120)) == 0);
+        logs.push_back(read_file(log));
+        if (run == 0)
+            std::this_thread::sleep_for(std::chrono::seconds(2));
+    }
+    // The first run starts the bed at start_h; the second goes on from the
+    // first stored scan (before, it started again at start_h).
+    const auto seconds_past = [](const std::string& log) {
+        const std::string key = "simulator: the bed is ";
+        const size_t at = log.find(key);
+        REQUIRE(at != std::string::npos);
+        return std::stod(log.substr(at + key.size()));
+    };
+    INFO(logs[0] << "\n---\n" << logs[1]);
+    CHECK(seconds_past(logs[0]) == 0.0);
+    CHECK(seconds_past(logs[1]) >= 2.0);
+}
+
 TEST_CASE("capwatchd: a grab that hangs stops the watchdog pings until it returns", "[cli][daemon][fault]") {
     TempDir dir("capwatchd");
     // The self-test's grab is the first; the 6th is stop 4 of the scan. It

@@ -333,17 +333,23 @@ void ScanDaemon::watchdog() {
 }
 
 CaptureReport ScanDaemon::scan(double slot_s) {
-    if (m_first_slot_s < 0) {
+    const bool first_of_run = m_first_slot_s < 0;
+    if (first_of_run) {
         m_first_slot_s = slot_s;
         m_bed_origin_s = m_bed_start_s = slot_s;
-        const auto stored = bed_clock_scaled() ? m_db.scan_time_range() : std::nullopt;
+        const bool simulated = m_config.camera.backend == "sim";
+        const auto stored = simulated ? m_db.scan_time_range() : std::nullopt;
         if (stored) {
-            // One bed interval after the last stored scan, or now if the
-            // wall clock has overtaken the bed's; the flush began with the
-            // first stored scan.
-            const double interval_bed_s = m_config.schedule.interval_min * 60.0 * m_config.simulator.bed_time_scale;
-            m_bed_origin_s = std::max(slot_s, stored->second + interval_bed_s);
+            // The flush began with the first stored scan, whatever the
+            // clock's scale: a restart carries the bed's age on.
             m_bed_start_s = stored->first;
+            // A scaled bed clock resumes one bed interval after the last
+            // stored scan, or now if the wall clock has overtaken it.
+            if (bed_clock_scaled()) {
+                const double interval_bed_s =
+                    m_config.schedule.interval_min * 60.0 * m_config.simulator.bed_time_scale;
+                m_bed_origin_s = std::max(slot_s, stored->second + interval_bed_s);
+            }
         }
     }
     CaptureReport rep;
@@ -364,9 +370,13 @@ CaptureReport ScanDaemon::scan(double slot_s) {
     const double started_s = std::floor(now_bed_s + shift_s); // whole seconds, as people read it
     m_last_started_s = std::max(m_last_started_s, started_s);
     info.started_at = utc_text(started_s);
-    // The simulated bed grows with the daemon's clock, scaled.
-    m_hw->begin_scan(static_cast<int>(seq),
-                     m_config.simulator.start_h + (bed_clock_s(slot_s) - m_bed_start_s) / 3600.0);
+    // The simulated bed grows with the daemon's clock, scaled; a clock
+    // behind the first stored scan never makes it younger than start_h.
+    const double bed_age_s = std::max(0.0, bed_clock_s(slot_s) - m_bed_start_s);
+    if (first_of_run && m_config.camera.backend == "sim")
+        spdlog::info("simulator: the bed is {:.0f} s past its first stored scan ({:.3f} h old) at scan {}",
+                     bed_age_s, m_config.simulator.start_h + bed_age_s / 3600.0, rep.scan_id);
+    m_hw->begin_scan(static_cast<int>(seq), m_config.simulator.start_h + bed_age_s / 3600.0);
 
     CaptureHooks hooks;
     hooks.abort_reason = [this]() -> std::string {

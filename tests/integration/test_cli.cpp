@@ -219,6 +219,11 @@ TEST_CASE("capwatch segment writes scan exports that capwatch eval scores", "[cl
     const Result table = run_cli("eval '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
     CHECK(table.exit_code == 0);
     CHECK_THAT(table.output, Contains("detection, IoU >= 0.5") && Contains("pixels (bed region)"));
+    // Caps numbered afresh in each scan are not scored as tracks (they
+    // would read as a tracker that loses almost every cap), and the centre
+    // errors come by ninth of the bed.
+    CHECK_THAT(table.output, Contains("tracking: not scored") && !Contains("tracking over"));
+    CHECK_THAT(table.output, Contains("cap centre by region") && Contains("worst region: MAE"));
     const Result json = run_cli("eval --json '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
     REQUIRE(json.exit_code == 0);
     const auto e = nlohmann::json::parse(json.output);
@@ -233,6 +238,12 @@ TEST_CASE("capwatch segment writes scan exports that capwatch eval scores", "[cl
     CHECK(e["matched"].get<long>() == d["tp"].get<long>());
     CHECK(e["pixels"]["f1"].get<double>() > 0.0);
     CHECK(e["per_scan"].size() == 2);
+    CHECK_FALSE(e.contains("tracking"));
+    REQUIRE(e["centre_by_region"].size() == 9);
+    long region_caps = 0;
+    for (const auto& cell : e["centre_by_region"])
+        region_caps += cell["caps"].get<long>();
+    CHECK(region_caps == e["matched"].get<long>());
     CHECK_THAT(seg.output, Contains("coarse"));
 
     // The paper's method, chosen on the command line.
@@ -271,6 +282,10 @@ TEST_CASE("capwatch replay fills the growth database once, and mushrooms, histor
     REQUIRE(r.exit_code == 0);
     CHECK_THAT(r.output, Contains("replayed 2 scan(s)"));
     CHECK(fs::is_regular_file(s.out / "000002" / "scan.json"));
+    // Tracked exports: eval scores the tracks.
+    const Result tracks = run_cli("eval '" + s.set.string() + "' '" + s.out.string() + "'", s.log);
+    CHECK(tracks.exit_code == 0);
+    CHECK_THAT(tracks.output, Contains("tracking over 2 scans") && !Contains("tracking: not scored"));
     // Again: nothing is stored twice.
     const Result again = run_cli(cfg + "replay '" + s.set.string() + "'" + where + " --export '" + s.out.string() + "'",
                                  s.log);

@@ -258,18 +258,26 @@ int run_eval(const Config&, const EvalOptions& opt) {
         throw storage::FormatError(opt.exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
     EvalSummary summary;
     // Tracking is scored only where the exports were tracked (replay, the
-    // daemon): `capwatch segment` numbers each scan's caps afresh.
-    bool tracked = true;
+    // daemon). `capwatch segment` numbers each scan's caps afresh, 1 to N,
+    // and its scan.json has a "track" timing too (the contract's), so the
+    // ids tell: a tracker gives new caps new ids and retires picked ones,
+    // so over scans of a growing bed some scan's ids are not 1 to N.
+    bool renumbered_each_scan = true;
     for (const std::string& id : exported) {
         if (!set.has_ground_truth(id))
             throw storage::FormatError((set.scan_dir(id) / "gt").string() +
                                        ": no ground truth for exported scan " + id);
         const storage::GroundTruth truth = set.read_ground_truth(id);
         const storage::ScanExport prediction = storage::read_scan_export(opt.exports / id);
-        tracked = tracked && std::any_of(prediction.timing_ms.begin(), prediction.timing_ms.end(),
-                                         [](const auto& t) { return t.first == "track"; });
+        std::vector<int> ids;
+        for (const auto& m : prediction.mushrooms)
+            ids.push_back(m.id);
+        std::sort(ids.begin(), ids.end());
+        for (size_t k = 0; k < ids.size(); ++k)
+            renumbered_each_scan = renumbered_each_scan && ids[k] == static_cast<int>(k) + 1;
         summary.add(score_scan(truth, prediction, opt.ignore_area_mm2));
     }
+    const bool tracked = !renumbered_each_scan;
 
     if (opt.json) {
         nlohmann::ordered_json j;
@@ -369,7 +377,8 @@ int run_eval(const Config&, const EvalOptions& opt) {
     }
     std::printf("    worst region: MAE %.2f mm\n", grid.worst_mae_mm());
     if (summary.scans.size() > 1 && !tracked)
-        std::printf("\n  tracking: not scored, these exports are untracked (capwatch replay writes tracked ones)\n");
+        std::printf("\n  tracking: not scored, every scan numbers its caps 1 to N afresh, as capwatch segment "
+                    "does (capwatch replay writes tracked exports)\n");
     if (summary.scans.size() > 1 && tracked) {
         const TrackingFigures t = summary.tracking();
         std::printf("\n  tracking over %zu scans: %ld mushrooms, consistency %.4f (%ld), IDF1 %.4f, %ld id switches\n",

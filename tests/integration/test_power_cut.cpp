@@ -81,6 +81,7 @@ TEST_CASE("capwatchd through 30 power cuts that lose every unsynced write: the d
     REQUIRE(points.size() == 30);
 
     PowerCut::Loss total;
+    int cuts_that_lost = 0;
     for (const std::string& point : points) {
         const std::set<std::string> before = stored_ids(state);
         power.settle();
@@ -105,13 +106,17 @@ TEST_CASE("capwatchd through 30 power cuts that lose every unsynced write: the d
         total.rolled_back += loss.rolled_back;
         total.cut_short += loss.cut_short;
         total.bytes_lost += loss.bytes_lost;
+        cuts_that_lost += loss.rolled_back + loss.cut_short > 0 ? 1 : 0;
         REQUIRE(open_after_cut(state / "growth.db") == "ok");
         check_after_kill(state, before, "power cut at " + what);
     }
-    // The model really took writes away (else this proves nothing).
+    // The model really took writes away (else this proves nothing): most
+    // cuts lose something (at least the database's shared-memory index,
+    // which is never synced), though not the same files each time.
     INFO("files rolled back " << total.rolled_back << ", cut short " << total.cut_short << ", bytes lost "
-                              << total.bytes_lost);
-    CHECK(total.rolled_back + total.cut_short >= 30);
+                              << total.bytes_lost << "; cuts that lost something " << cuts_that_lost);
+    CHECK(cuts_that_lost >= 15);
+    CHECK(total.bytes_lost > 0);
 
     // A last run to its clean end finishes what the last cut left.
     const std::set<std::string> before = stored_ids(state);

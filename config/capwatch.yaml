@@ -82,6 +82,11 @@ stitch:
                            #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3
   match_sigma_mm: 0.1
+  self_calibrate: true     # solve roll, pitch, depth scale, rail scale and drift from each scan
+  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre
+  depth_scale_sigma: 0.01
+  rail_scale_sigma: 0.005
+  drift_sigma_mm_per_m: 10.0
 
 segment:
   method: watershed        # watershed | rd-guidenet (the paper's)

@@ -47,6 +47,13 @@ stitch:
                            #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3       # expected error of a reported rail position
   match_sigma_mm: 0.1      # expected error of one strip match
+  self_calibrate: true     # solve the rig: roll and pitch from the casing plane, the depth scale,
+                           #   the rail's scale and the carriage's drift from the overlaps
+  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre,
+                           #   the rig solve takes its scale mostly from it
+  depth_scale_sigma: 0.01  # ... the stereo depth's scale
+  rail_scale_sigma: 0.005  # ... the rail's steps/mm
+  drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
 
 segment:
   method: watershed        # watershed | rd-guidenet (the paper's)
@@ -65,6 +72,17 @@ simulator:
   scenario: default        # default | dense
   seed: 1
   start_h: 26.0            # bed time of the first scan, h after the flush began
+  cap_height_scale: 1.0    # cap tops and stems times this (real beds run 0.8-1.4)
+  rig:                     # how the simulated rig departs from what it reports (the camera
+                           #   section above and each frame's rail_mm): the stitcher must find these
+    height_error_mm: 0.0   # true optical-centre height minus camera.height_mm
+    roll_deg: 0.0          # about the rail's axis
+    pitch_deg: 0.0         # about the cross-bed axis
+    yaw_deg: 0.0           # about the optical axis
+    drift_mm_per_m: 0.8    # the carriage's drift across the bed per metre of rail
+    rail_scale_error: 0.0  # true travel / reported travel - 1 (steps/mm off)
+    depth_scale_error: 0.0 # reported depth / true depth - 1
+    depth_offset_mm: 0.0   # added to every reported depth
   stall_grab: 0            # fault injection: the n-th grab stalls (0: never) ...
   stall_s: 0.0             #   ... this long; past camera.grab_timeout_s it times out
 

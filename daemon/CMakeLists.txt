@@ -13,6 +13,7 @@ add_library(capwatch_app STATIC
   src/common/process_scan.cpp
   src/common/scan_store.cpp
   src/common/sim_scan.cpp
+  src/common/stitch_report.cpp
   src/common/time_text.cpp
   src/common/views.cpp
   src/mqtt/client.cpp

@@ -50,7 +50,7 @@ capwatch_add_test(test_storage
           storage/test_growth_db.cpp storage/test_outbox.cpp storage/test_retention.cpp storage/test_runs.cpp
   LIBS capwatch::storage nlohmann_json::nlohmann_json SQLite::SQLite3)
 capwatch_add_test(test_pipeline
-  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_segment_stages.cpp
+  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_rig_solve.cpp pipeline/test_segment_stages.cpp
           pipeline/test_segment_input.cpp pipeline/test_track.cpp
   LIBS capwatch::pipeline)
 capwatch_add_test(test_drivers
@@ -64,7 +64,7 @@ capwatch_add_test(test_daemon
           daemon/test_mqtt_messages.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
-  SOURCES integration/test_stitch_accuracy.cpp integration/test_segment_accuracy.cpp
+  SOURCES integration/test_stitch_accuracy.cpp integration/test_rig_variation.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
           integration/test_daemon.cpp integration/test_http_api.cpp integration/test_crash.cpp
           integration/test_disk_full.cpp integration/test_clock.cpp integration/test_power_cut.cpp

@@ -37,17 +37,36 @@ TEST_CASE("Orthographic stitching measures the rail's real offsets", "[pipeline]
         CHECK(p.score > 0.9);
     }
     CHECK(offset_error_px(m, scan, cam) < 0.15);
-    // The solved positions follow the measured steps, anchored on the rail,
-    // within a third of a pixel (this camera has 4.3 mm pixels).
     const double third_px_mm = cam.height_mm / cam.fx / 3.0;
-    double mean_dx = 0, mean_dy = 0;
-    for (size_t i = 0; i < 9; ++i) {
-        mean_dx += (m.camera_mm[i].x - scan.true_camera_mm[i].x) / 9;
-        mean_dy += (m.camera_mm[i].y - scan.true_camera_mm[i].y) / 9;
+    SECTION("anchored on the reported positions (no rig solve)") {
+        // The solved positions follow the measured steps, anchored on the
+        // rail, within a third of a pixel (this camera has 4.3 mm pixels).
+        pipeline::StitchConfig cfg = testing::small_stitch_config();
+        cfg.self_calibrate = false;
+        const pipeline::Mosaic anchored = pipeline::stitch(scan.frames, cam, kRegion, cfg);
+        double mean_dx = 0, mean_dy = 0;
+        for (size_t i = 0; i < 9; ++i) {
+            mean_dx += (anchored.camera_mm[i].x - scan.true_camera_mm[i].x) / 9;
+            mean_dy += (anchored.camera_mm[i].y - scan.true_camera_mm[i].y) / 9;
+        }
+        for (size_t i = 0; i < 9; ++i) {
+            CHECK(std::abs(anchored.camera_mm[i].x - scan.true_camera_mm[i].x - mean_dx) < third_px_mm);
+            CHECK(std::abs(anchored.camera_mm[i].y - scan.true_camera_mm[i].y - mean_dy) < third_px_mm);
+        }
     }
-    for (size_t i = 0; i < 9; ++i) {
-        CHECK(std::abs(m.camera_mm[i].x - scan.true_camera_mm[i].x - mean_dx) < third_px_mm);
-        CHECK(std::abs(m.camera_mm[i].y - scan.true_camera_mm[i].y - mean_dy) < third_px_mm);
+    SECTION("on lines with a free slope (the rig solve)") {
+        // The rig solve lets the rail's scale and the drift go free: the
+        // positions follow the steps up to a line, whose slope is what the
+        // steps say within their error (up to 0.15 px of 4.3 mm each, eight
+        // of them over 480 mm: 1.1 %).
+        REQUIRE(m.rig.solved);
+        CHECK(m.rig.rail_scale == Approx(1.0).margin(0.011));
+        CHECK(std::abs(m.rig.drift_mm_per_m) < 4.0);
+        for (size_t i = 0; i + 1 < 9; ++i) {
+            const cv::Point2d solved = m.camera_mm[i + 1] - m.camera_mm[i];
+            const cv::Point2d truth = scan.true_camera_mm[i + 1] - scan.true_camera_mm[i];
+            CHECK(cv::norm(solved - truth) < 2 * third_px_mm);
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 #include "capwatch/daemon/tools/evaluate.h"
 #include "capwatch/daemon/common/process_scan.h"
 #include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/common/stitch_report.h"
 #include "capwatch/daemon/common/time_text.h"
 #include "capwatch/pipeline/stitch.h"
 #include "capwatch/storage/atomic_dir.h"
@@ -64,6 +65,22 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
     override_with(config.simulator.scenario, opt.scenario);
     override_with(config.simulator.start_h, opt.start_h);
     override_with(config.schedule.interval_min, opt.interval_min);
+    override_with(config.camera.fx, opt.fx);
+    override_with(config.camera.fy, opt.fy);
+    override_with(config.camera.cx, opt.cx);
+    override_with(config.camera.cy, opt.cy);
+    override_with(config.camera.height_mm, opt.camera_height_mm);
+    override_with(config.simulator.cap_height_scale, opt.cap_height_scale);
+    SimRigConfig& rig = config.simulator.rig;
+    override_with(rig.height_error_mm, opt.height_error_mm);
+    override_with(rig.roll_deg, opt.roll_deg);
+    override_with(rig.pitch_deg, opt.pitch_deg);
+    override_with(rig.yaw_deg, opt.yaw_deg);
+    if (opt.drift_mm_per_m)
+        rig.drift_mm_per_m = opt.drift_mm_per_m;
+    override_with(rig.rail_scale_error, opt.rail_scale_error);
+    override_with(rig.depth_scale_error, opt.depth_scale_error);
+    override_with(rig.depth_offset_mm, opt.depth_offset_mm);
     if (opt.scans < 1)
         throw std::invalid_argument("--scans must be at least 1");
     const auto start_wall = parse_utc(opt.start_time);
@@ -138,45 +155,7 @@ int run_stitch(const Config& base, const StitchOptions& opt) {
     for (const auto& w : mosaic.warnings)
         spdlog::warn("scan {}: {}", scan_id, w);
 
-    nlohmann::ordered_json j;
-    j["format"] = "capwatch-stitch/1";
-    j["scan_id"] = scan_id;
-    j["method"] = config.stitch.method;
-    j["raster"] = {{"x0_mm", mosaic.raster.x0_mm},
-                   {"y0_mm", mosaic.raster.y0_mm},
-                   {"mm_per_px_x", mosaic.raster.mm_per_px_x},
-                   {"mm_per_px_y", mosaic.raster.mm_per_px_y},
-                   {"width", mosaic.raster.width},
-                   {"height", mosaic.raster.height}};
-    auto& pairs = j["pairs"] = nlohmann::ordered_json::array();
-    for (size_t i = 0; i < mosaic.pairs.size(); ++i) {
-        const auto& p = mosaic.pairs[i];
-        nlohmann::ordered_json pj = {{"frames", {i, i + 1}},
-                                     {"offset_px", {p.offset_px.x, p.offset_px.y}},
-                                     {"predicted_px", {p.predicted_px.x, p.predicted_px.y}},
-                                     {"score", p.score},
-                                     {"fell_back", p.fell_back}};
-        if (p.fell_back)
-            pj["reason"] = p.reason;
-        pairs.push_back(pj);
-    }
-    auto& cams = j["camera_mm"] = nlohmann::ordered_json::array();
-    for (const auto& c : mosaic.camera_mm)
-        cams.push_back({c.x, c.y});
-    // How much of the bed has a measured height, a filled one, or none.
-    long measured = 0, filled = 0, unknown = 0;
-    for (int r = 0; r < mosaic.height_mm.rows; ++r)
-        for (int c = 0; c < mosaic.height_mm.cols; ++c) {
-            if (std::isnan(mosaic.height_mm.at<float>(r, c)))
-                ++unknown;
-            else if (!mosaic.filled.empty() && mosaic.filled.at<uint8_t>(r, c))
-                ++filled;
-            else
-                ++measured;
-        }
-    const double cells = std::max(1.0, double(measured + filled + unknown));
-    j["height_coverage"] = {{"measured", measured / cells}, {"filled", filled / cells}, {"unknown", unknown / cells}};
-    j["warnings"] = mosaic.warnings;
+    nlohmann::ordered_json j = stitch_report(mosaic, scan_id, config.stitch.method);
     j["timing_ms"] = {{"load", load_ms}, {"stitch", stitch_ms}};
 
     storage::StagedOutput out(opt.out);

@@ -52,6 +52,30 @@ int main(int argc, char** argv) {
     simulate->add_option("--dark-frame-share", sim.dark_frame_share, "share of frames that come out black")
         ->check(CLI::Range(0.0, 1.0));
     simulate->add_flag("--no-picking", sim.no_picking, "nobody picks: caps grow to full size");
+    simulate->add_option("--cap-height-scale", sim.cap_height_scale, "cap tops and stems times this")
+        ->check(CLI::Range(0.5, 2.0));
+    // The camera as its calibration reports it; written to capture.yaml.
+    simulate->add_option("--fx", sim.fx, "reported focal length across, px")->check(CLI::Range(100.0, 5000.0));
+    simulate->add_option("--fy", sim.fy, "reported focal length along, px")->check(CLI::Range(100.0, 5000.0));
+    simulate->add_option("--cx", sim.cx, "reported principal point, px")->check(CLI::Range(0.0, 5000.0));
+    simulate->add_option("--cy", sim.cy, "reported principal point, px")->check(CLI::Range(0.0, 5000.0));
+    simulate->add_option("--camera-height-mm", sim.camera_height_mm, "reported optical centre above the casing")
+        ->check(CLI::Range(300.0, 1500.0));
+    // The rig as it really is: nothing in the capture set reports these.
+    simulate->add_option("--height-error-mm", sim.height_error_mm, "true height minus the reported one")
+        ->check(CLI::Range(-50.0, 50.0));
+    simulate->add_option("--roll-deg", sim.roll_deg, "camera roll about the rail")->check(CLI::Range(-3.0, 3.0));
+    simulate->add_option("--pitch-deg", sim.pitch_deg, "camera pitch about the cross-bed axis")
+        ->check(CLI::Range(-3.0, 3.0));
+    simulate->add_option("--yaw-deg", sim.yaw_deg, "camera yaw about the optical axis")->check(CLI::Range(-2.0, 2.0));
+    simulate->add_option("--drift-mm-per-m", sim.drift_mm_per_m, "carriage drift across the bed per metre of rail")
+        ->check(CLI::Range(-20.0, 20.0));
+    simulate->add_option("--rail-scale-error", sim.rail_scale_error, "true travel / reported travel - 1")
+        ->check(CLI::Range(-0.02, 0.02));
+    simulate->add_option("--depth-scale-error", sim.depth_scale_error, "reported depth / true depth - 1")
+        ->check(CLI::Range(-0.03, 0.03));
+    simulate->add_option("--depth-offset-mm", sim.depth_offset_mm, "added to every reported depth")
+        ->check(CLI::Range(-10.0, 10.0));
 
     app::StitchOptions st;
     auto* stitch = cli.add_subcommand("stitch", "stitch one scan of a capture set into a mosaic");

@@ -133,6 +133,11 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.average_reach_mm = y.number("average_reach_mm", 0.0, 500.0, s.average_reach_mm);
     s.rail_sigma_mm = y.number("rail_sigma_mm", 0.001, 100.0, s.rail_sigma_mm);
     s.match_sigma_mm = y.number("match_sigma_mm", 0.001, 100.0, s.match_sigma_mm);
+    s.self_calibrate = y.boolean("self_calibrate", s.self_calibrate);
+    s.height_sigma_mm = y.number("height_sigma_mm", 0.01, 500.0, s.height_sigma_mm);
+    s.depth_scale_sigma = y.number("depth_scale_sigma", 1e-5, 1.0, s.depth_scale_sigma);
+    s.rail_scale_sigma = y.number("rail_scale_sigma", 1e-5, 1.0, s.rail_scale_sigma);
+    s.drift_sigma_mm_per_m = y.number("drift_sigma_mm_per_m", 0.001, 1000.0, s.drift_sigma_mm_per_m);
     y.reject_unknown_keys();
     return s;
 }
@@ -155,9 +160,29 @@ SegmentSettings parse_segment(const YamlMap& y) {
     return s;
 }
 
+// Ranges: the issue-15 variation (roll and pitch 1 deg, yaw 0.5, drift 5 mm
+// across the rail, rail scale 0.5 %, depth 1 % and 3 mm) with room to spare.
+SimRigConfig parse_sim_rig(const YamlMap& y) {
+    SimRigConfig r;
+    r.height_error_mm = y.number("height_error_mm", -50.0, 50.0, r.height_error_mm);
+    r.roll_deg = y.number("roll_deg", -3.0, 3.0, r.roll_deg);
+    r.pitch_deg = y.number("pitch_deg", -3.0, 3.0, r.pitch_deg);
+    r.yaw_deg = y.number("yaw_deg", -2.0, 2.0, r.yaw_deg);
+    if (y.has("drift_mm_per_m"))
+        r.drift_mm_per_m = y.number("drift_mm_per_m", -20.0, 20.0);
+    r.rail_scale_error = y.number("rail_scale_error", -0.02, 0.02, r.rail_scale_error);
+    r.depth_scale_error = y.number("depth_scale_error", -0.03, 0.03, r.depth_scale_error);
+    r.depth_offset_mm = y.number("depth_offset_mm", -10.0, 10.0, r.depth_offset_mm);
+    y.reject_unknown_keys();
+    return r;
+}
+
 SimulatorConfig parse_simulator(const YamlMap& y) {
     SimulatorConfig s;
     s.scenario = y.choice("scenario", {"default", "dense"}, s.scenario);
+    s.cap_height_scale = y.number("cap_height_scale", 0.5, 2.0, s.cap_height_scale);
+    if (auto m = y.optional_map("rig"))
+        s.rig = parse_sim_rig(*m);
     s.seed = y.integer("seed", 0, 2147483647, static_cast<int>(s.seed));
     s.start_h = y.number("start_h", 0.0, 10000.0, s.start_h);
     s.bed_time_scale = y.number("bed_time_scale", 0.0, 1e6, s.bed_time_scale);

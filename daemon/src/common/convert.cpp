@@ -31,6 +31,11 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.average_reach_mm = s.average_reach_mm;
     c.rail_sigma_mm = s.rail_sigma_mm;
     c.match_sigma_mm = s.match_sigma_mm;
+    c.self_calibrate = s.self_calibrate;
+    c.height_sigma_mm = s.height_sigma_mm;
+    c.depth_scale_sigma = s.depth_scale_sigma;
+    c.rail_scale_sigma = s.rail_scale_sigma;
+    c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
     return c;
 }
 
@@ -80,6 +85,17 @@ sim::BedScenario scenario_of(const SimulatorConfig& simulator) {
     sim::BedScenario s = sim::scenario_preset(simulator.scenario);
     s.seed = static_cast<uint64_t>(simulator.seed);
     s.start_h = simulator.start_h;
+    s.cap_height_scale = simulator.cap_height_scale;
+    const SimRigConfig& r = simulator.rig;
+    s.rig.height_error_mm = r.height_error_mm;
+    s.rig.roll_deg = r.roll_deg;
+    s.rig.pitch_deg = r.pitch_deg;
+    s.rig.yaw_deg = r.yaw_deg;
+    if (r.drift_mm_per_m)
+        s.rail_x_drift_mm_per_m = *r.drift_mm_per_m;
+    s.rig.rail_scale_error = r.rail_scale_error;
+    s.rig.depth_scale_error = r.depth_scale_error;
+    s.rig.depth_offset_mm = r.depth_offset_mm;
     return s;
 }
 

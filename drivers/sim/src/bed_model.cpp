@@ -292,8 +292,9 @@ CapState BedModel::cap_state(const CapLife& cap, double t) const {
     const double maturity = c.diameter_mm / cap.final_d;
     // Buttons are nearly as tall as wide; caps flatten as they open, which
     // is the maturity cue (height over diameter falls).
-    c.top_mm = c.diameter_mm * (0.80 - 0.25 * smoothstep(0.75, 1.0, maturity)) + 2.0;
-    const double dome = 0.5 * c.diameter_mm * (0.85 - 0.40 * smoothstep(0.7, 1.0, maturity));
+    const double tall = m_scenario.cap_height_scale;
+    c.top_mm = tall * (c.diameter_mm * (0.80 - 0.25 * smoothstep(0.75, 1.0, maturity)) + 2.0);
+    const double dome = tall * 0.5 * c.diameter_mm * (0.85 - 0.40 * smoothstep(0.7, 1.0, maturity));
     c.edge_mm = std::max(0.6, c.top_mm - dome);
     c.elongation = cap.elongation;
     c.orientation_rad = cap.orientation;
@@ -383,7 +384,7 @@ cv::Point2d BedModel::true_camera_position(double rail_mm, int scan_index) const
     const double phase = static_cast<double>(mix64(s.seed, kRail) % 6283) / 1000.0;
     const double x = s.rail_x_drift_mm_per_m * rail_mm / 1000.0 +
                      s.rail_x_wobble_mm * std::sin(kTwoPi * rail_mm / 350.0 + phase) + r.normal(0.0, 0.05);
-    const double y = rail_mm + r.normal(0.0, s.rail_sigma_mm);
+    const double y = rail_mm * (1.0 + s.rig.rail_scale_error) + r.normal(0.0, s.rail_sigma_mm);
     return {x, y};
 }
 

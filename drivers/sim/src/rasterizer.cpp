@@ -18,6 +18,15 @@ void Mesh::update_bounds() {
     }
 }
 
+cv::Matx33d rig_rotation(double roll_deg, double pitch_deg, double yaw_deg) {
+    constexpr double kRad = 3.14159265358979323846 / 180.0;
+    const double r = roll_deg * kRad, p = pitch_deg * kRad, w = yaw_deg * kRad;
+    const cv::Matx33d roll(std::cos(r), 0, -std::sin(r), 0, 1, 0, std::sin(r), 0, std::cos(r));
+    const cv::Matx33d pitch(1, 0, 0, 0, std::cos(p), -std::sin(p), 0, std::sin(p), std::cos(p));
+    const cv::Matx33d yaw(std::cos(w), -std::sin(w), 0, std::sin(w), std::cos(w), 0, 0, 0, 1);
+    return yaw * pitch * roll;
+}
+
 bool View::may_see(const Mesh& mesh) const {
     // Project the bounds at the highest and the lowest plausible height.
     const double z_near = height_mm - mesh.h_max;
@@ -25,7 +34,9 @@ bool View::may_see(const Mesh& mesh) const {
         return true;
     const double half_w = (std::max(cx, width - cx) + 2) / fx, half_h = (std::max(cy, height - cy) + 2) / fy;
     const double z_far = height_mm + 400.0;
-    const double reach_x = half_w * std::max(z_near, z_far), reach_y = half_h * std::max(z_near, z_far);
+    // A tilted view reaches a little farther: 1.15x covers several degrees.
+    const double tilt = rotation == cv::Matx33d::eye() ? 1.0 : 1.15;
+    const double reach_x = tilt * half_w * std::max(z_near, z_far), reach_y = tilt * half_h * std::max(z_near, z_far);
     return mesh.x_max >= cam_x - reach_x && mesh.x_min <= cam_x + reach_x && mesh.y_max >= cam_y - reach_y &&
            mesh.y_min <= cam_y + reach_y;
 }
@@ -48,15 +59,19 @@ void rasterize(const Mesh& mesh, const View& view, GBuffer& gb) {
     };
     thread_local std::vector<P> proj;
     proj.resize(mesh.vertices.size());
+    const cv::Matx33d& R = view.rotation;
     for (size_t i = 0; i < mesh.vertices.size(); ++i) {
         const MeshVertex& mv = mesh.vertices[i];
-        const double z = view.height_mm - mv.h;
+        const double nx = mv.x - view.cam_x, ny = mv.y - view.cam_y, nz = view.height_mm - mv.h;
+        const double x = R(0, 0) * nx + R(0, 1) * ny + R(0, 2) * nz;
+        const double y = R(1, 0) * nx + R(1, 1) * ny + R(1, 2) * nz;
+        const double z = R(2, 0) * nx + R(2, 1) * ny + R(2, 2) * nz;
         P& p = proj[i];
         p.ok = z > 1.0;
         if (!p.ok)
             continue;
-        p.u = static_cast<float>(view.cx + view.fx * (mv.x - view.cam_x) / z);
-        p.v = static_cast<float>(view.cy + view.fy * (mv.y - view.cam_y) / z);
+        p.u = static_cast<float>(view.cx + view.fx * x / z);
+        p.v = static_cast<float>(view.cy + view.fy * y / z);
         p.iz = static_cast<float>(1.0 / z);
     }
     const int W = view.width, H = view.height;

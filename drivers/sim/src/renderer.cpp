@@ -108,6 +108,10 @@ Mesh skirt_mesh(const CapState& cap, const BedModel& model) {
 } // namespace
 
 BedRenderer::BedRenderer(const BedModel& model, const SimCamera& camera) : m_model(model), m_camera(camera) {
+    // Render the rig as it is, not as the capture set will report it.
+    const BedScenario::Rig& rig = model.scenario().rig;
+    m_camera.height_mm += rig.height_error_mm;
+    m_rotation = rig_rotation(rig.roll_deg, rig.pitch_deg, rig.yaw_deg);
     build_static_meshes();
 }
 
@@ -273,6 +277,7 @@ RenderedFrame BedRenderer::render(const SimScene& scene, cv::Point2d cam, uint64
     view.height_mm = c.height_mm;
     view.cam_x = cam.x;
     view.cam_y = cam.y;
+    view.rotation = m_rotation;
     GBuffer gb;
     gb.reset(c.width, c.height);
     for (const Mesh& m : m_static)
@@ -374,6 +379,7 @@ void BedRenderer::add_depth_artefacts(RenderedFrame& f, uint64_t seed) const {
     }
     f.depth = cv::Mat(H, W, CV_16UC1, cv::Scalar(0));
     const double sigma_scale = sc.depth_noise_scale * c.disparity_sigma_px / fb;
+    const double depth_gain = 1.0 + sc.rig.depth_scale_error, depth_offset = sc.rig.depth_offset_mm;
     for (int v = 0; v < H; ++v) {
         const cv::Vec3b* rgb = f.rgb.ptr<cv::Vec3b>(v);
         auto* out = f.depth.ptr<uint16_t>(v);
@@ -384,7 +390,7 @@ void BedRenderer::add_depth_artefacts(RenderedFrame& f, uint64_t seed) const {
                 continue; // saturated highlight: nothing to match
             const double zz = z(v, u);
             const double sigma = sigma_scale * zz * zz;
-            const double noisy = zz + sigma * (0.95 * field(v, u) + 0.3 * white(v, u));
+            const double noisy = depth_gain * (zz + sigma * (0.95 * field(v, u) + 0.3 * white(v, u))) + depth_offset;
             out[u] = cv::saturate_cast<uint16_t>(std::lround(noisy / c.depth_unit_mm));
         }
     }

@@ -18,20 +18,20 @@ namespace detail {
 
 cv::Rect frame_window(const PinholeCamera& cam, cv::Point2d cam_pos, double x0, double x1, double y0,
                       double y1, double h_min, double h_max) {
+    // A pinhole maps the box's edges to lines: its image lies within the
+    // corners' (for a tilted rig too).
     double u_lo = 1e9, u_hi = -1e9, v_lo = 1e9, v_hi = -1e9;
-    for (double h : {h_min, h_max}) {
-        const double z = cam.height_mm - h;
-        for (double x : {x0, x1}) {
-            const double u = cam.cx + cam.fx * (x - cam_pos.x) / z;
-            u_lo = std::min(u_lo, u);
-            u_hi = std::max(u_hi, u);
-        }
-        for (double y : {y0, y1}) {
-            const double v = cam.cy + cam.fy * (y - cam_pos.y) / z;
-            v_lo = std::min(v_lo, v);
-            v_hi = std::max(v_hi, v);
-        }
-    }
+    for (double h : {h_min, h_max})
+        for (double x : {x0, x1})
+            for (double y : {y0, y1}) {
+                double u, v, z;
+                if (!cam.project(x - cam_pos.x, y - cam_pos.y, h, u, v, z))
+                    continue;
+                u_lo = std::min(u_lo, u);
+                u_hi = std::max(u_hi, u);
+                v_lo = std::min(v_lo, v);
+                v_hi = std::max(v_hi, v);
+            }
     const int c0 = std::clamp(static_cast<int>(std::floor(u_lo)) - 1, 0, cam.width);
     const int c1 = std::clamp(static_cast<int>(std::ceil(u_hi)) + 2, 0, cam.width);
     const int r0 = std::clamp(static_cast<int>(std::floor(v_lo)) - 1, 0, cam.height);
@@ -41,8 +41,9 @@ cv::Rect frame_window(const PinholeCamera& cam, cv::Point2d cam_pos, double x0, 
 
 HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const PinholeCamera& cam, const StitchConfig& cfg) {
     const double unit = cam.depth_unit_mm;
-    const auto d_min = static_cast<uint16_t>(std::clamp(std::ceil((cam.height_mm - cfg.max_height_mm) / unit), 1.0, 65535.0));
-    const auto d_max = static_cast<uint16_t>(std::clamp(std::floor((cam.height_mm - cfg.min_height_mm) / unit), 1.0, 65535.0));
+    const double raw = cam.depth_scale / unit; // true mm to depth values
+    const auto d_min = static_cast<uint16_t>(std::clamp(std::ceil((cam.height_mm - cfg.max_height_mm) * raw), 1.0, 65535.0));
+    const auto d_max = static_cast<uint16_t>(std::clamp(std::floor((cam.height_mm - cfg.min_height_mm) * raw), 1.0, 65535.0));
     // In int lanes, with selects rather than branches: GCC vectorises this
     // form for x86-64's baseline SSE2 (which has no unsigned 16-bit min or
     // compare) as well as for NEON; the uint16_t form stayed scalar (10 ms a scan).
@@ -60,7 +61,20 @@ HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const Pinhole
     }
     if (farthest == 0)
         return {cfg.min_height_mm, cfg.max_height_mm};
-    return {cam.height_mm - farthest * unit, cam.height_mm - nearest * unit};
+    if (cam.looks_straight_down() && cam.depth_scale == 1.0)
+        return {cam.height_mm - farthest * unit, cam.height_mm - nearest * unit};
+    // A tilted rig: a depth is a height that depends on the pixel (the
+    // ray's nadir share is linear in u and v: extremes at the corners).
+    double nadir_lo = 1e9, nadir_hi = -1e9;
+    for (int u : {band.x, band.x + band.width})
+        for (int v : {band.y, band.y + band.height}) {
+            const cv::Vec3d ray = cam.tilt.t() * cv::Vec3d((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0);
+            nadir_lo = std::min(nadir_lo, ray[2]);
+            nadir_hi = std::max(nadir_hi, ray[2]);
+        }
+    const double s = unit / cam.depth_scale;
+    return {std::max(cfg.min_height_mm, cam.height_mm - farthest * s * nadir_hi),
+            std::min(cfg.max_height_mm, cam.height_mm - nearest * s * nadir_lo)};
 }
 
 } // namespace detail
@@ -102,8 +116,23 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
         col_k[static_cast<size_t>(u)] = static_cast<float>((u - cam.cx) * inv_fx * unit);
     const float wall_x = static_cast<float>(cfg.wall_footprint * unit * inv_fx);
     const float wall_y = static_cast<float>(cfg.wall_footprint * unit * inv_fy);
-    const uint16_t d_min = static_cast<uint16_t>(std::clamp(std::ceil(min_z / unit), 1.0, 65535.0));
-    const uint16_t d_max = static_cast<uint16_t>(std::clamp(std::floor(max_z / unit), 1.0, 65535.0));
+    // A tilted rig or a depth scale (the rig solve's): the bed offset and
+    // nadir depth of a sample are d * (col_ray[u] + row_ray), R^T (x, y, 1).
+    const bool straight = cam.looks_straight_down() && cam.depth_scale == 1.0;
+    thread_local std::vector<cv::Vec3f> col_ray;
+    const double ray_unit = unit / cam.depth_scale;
+    if (!straight) {
+        col_ray.resize(static_cast<size_t>(cam.width));
+        for (int u = 0; u < cam.width; ++u) {
+            const double xn = (u - cam.cx) * inv_fx * ray_unit;
+            col_ray[static_cast<size_t>(u)] = cv::Vec3f(static_cast<float>(xn * cam.tilt(0, 0)),
+                                                        static_cast<float>(xn * cam.tilt(0, 1)),
+                                                        static_cast<float>(xn * cam.tilt(0, 2)));
+        }
+    }
+    const double raw = cam.depth_scale / unit; // true mm to depth values
+    const uint16_t d_min = static_cast<uint16_t>(std::clamp(std::ceil(min_z * raw), 1.0, 65535.0));
+    const uint16_t d_max = static_cast<uint16_t>(std::clamp(std::floor(max_z * raw), 1.0, 65535.0));
     const float height_mm = static_cast<float>(cam.height_mm);
     // Edge rows and columns lack a neighbour for the wall test; they are
     // never inside the bed's view anyway (no stereo match at the border).
@@ -124,6 +153,12 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
         const float row_k = static_cast<float>((v - cam.cy) * inv_fy * unit);
         const float row_k_up = static_cast<float>((v - 1 - cam.cy) * inv_fy * unit);
         const float row_k_dn = static_cast<float>((v + 1 - cam.cy) * inv_fy * unit);
+        cv::Vec3f row_ray;
+        if (!straight) {
+            const double yn = (v - cam.cy) * inv_fy;
+            for (int j = 0; j < 3; ++j)
+                row_ray[j] = static_cast<float>(ray_unit * (yn * cam.tilt(1, j) + cam.tilt(2, j)));
+        }
         for (int u = u0; u < u1; ++u) {
             const uint16_t d = drow[u];
             const float df = static_cast<float>(d);
@@ -150,7 +185,13 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
             if (frow && frow[u] > d + step && is_fattened_depth(frame.depth, *gray, u, v, guard, step))
                 continue;
             const float df = static_cast<float>(d);
-            visit(ck[u] * df, row_k * df, height_mm - df * unit_f, grow ? grow[u] : uint8_t{0});
+            const uint8_t g = grow ? grow[u] : uint8_t{0};
+            if (straight) {
+                visit(ck[u] * df, row_k * df, height_mm - df * unit_f, g);
+            } else {
+                const cv::Vec3f ray = col_ray[static_cast<size_t>(u)] + row_ray;
+                visit(ray[0] * df, ray[1] * df, height_mm - ray[2] * df, g);
+            }
         }
     }
 }

@@ -35,11 +35,13 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
     const double tx0 = std::max(region.x_min_mm, cam_src.x - cfg.match_half_width_mm) + cfg.search_x_mm;
     const double tx1 = std::min(region.x_max_mm, cam_src.x + cfg.match_half_width_mm) - cfg.search_x_mm;
     auto bed_y = [&](double v, double h) { return cam_src.y + (v - cam.cy) * (cam.height_mm - h) / cam.fy; };
+    // (A tilted rig's rows land up to this much farther along.)
+    const double tilt_mm = (cam.height_mm - cfg.min_height_mm) * std::hypot(cam.tilt(0, 2), cam.tilt(1, 2)) * 1.2;
     const int strip_end = strip_top + strip_rows;
     const double y_lo = std::max(region.y_min_mm, std::min({bed_y(strip_top, cfg.max_height_mm),
-                                                            bed_y(strip_top, cfg.min_height_mm)}));
+                                                            bed_y(strip_top, cfg.min_height_mm)}) - tilt_mm);
     const double y_hi = std::min(region.y_max_mm, std::max({bed_y(strip_end, cfg.max_height_mm),
-                                                            bed_y(strip_end, cfg.min_height_mm)}));
+                                                            bed_y(strip_end, cfg.min_height_mm)}) + tilt_mm);
     PairMatch out;
     out.step_mm = cam_dst - cam_src;
     rows_in_bed = 0;

@@ -85,10 +85,24 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     for (int c = 0; c < R.width; ++c)
         col_x[static_cast<size_t>(c)] = R.x_of(c);
     std::vector<float> row_dy(n); // fy * (bed y of the row - frame's y), for the row being coloured
+    const bool straight = cam.looks_straight_down() && cam.depth_scale == 1.0;
+    const float depth_scale = static_cast<float>(cam.depth_scale);
+    double row_y = 0.0; // bed y of the row being coloured (tilted rigs)
     auto sample = [&](size_t fi, int c, float h, bool check, cv::Vec3b& out) {
-        const float inv_z = 1.0f / (height_mm - h);
-        const float u = cx + fx * static_cast<float>(col_x[static_cast<size_t>(c)] - cams[fi].x) * inv_z;
-        const float v = cy + row_dy[fi] * inv_z;
+        float u, v, z;
+        if (straight) {
+            z = height_mm - h;
+            const float inv_z = 1.0f / z;
+            u = cx + fx * static_cast<float>(col_x[static_cast<size_t>(c)] - cams[fi].x) * inv_z;
+            v = cy + row_dy[fi] * inv_z;
+        } else {
+            double ud, vd, zd;
+            if (!cam.project(col_x[static_cast<size_t>(c)] - cams[fi].x, row_y - cams[fi].y, h, ud, vd, zd))
+                return false;
+            u = static_cast<float>(ud);
+            v = static_cast<float>(vd);
+            z = static_cast<float>(zd);
+        }
         if (!(u >= 0.0f && v >= 0.0f)) // then truncation is floor
             return false;
         const int u0 = static_cast<int>(u), v0 = static_cast<int>(v);
@@ -96,7 +110,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
             return false;
         if (check) {
             const uint16_t d = frames[fi].depth.at<uint16_t>(static_cast<int>(v + 0.5f), static_cast<int>(u + 0.5f));
-            if (d && static_cast<float>(d) * unit < height_mm - h - kBlockedMm)
+            if (d && static_cast<float>(d) * unit < (z - kBlockedMm) * depth_scale)
                 return false;
         }
         const float au = u - static_cast<float>(u0), av = v - static_cast<float>(v0);
@@ -115,6 +129,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     std::vector<size_t> by_nadir(n);
     for (int r = 0; r < R.height; ++r) {
         const double y = R.y_of(r);
+        row_y = y;
         for (size_t i = 0; i < n; ++i) {
             by_nadir[i] = i;
             row_dy[i] = fy * static_cast<float>(y - cams[i].y);
@@ -216,6 +231,50 @@ Mosaic compose_row_append(std::span<const Frame> frames, const PinholeCamera& ca
 
 using namespace detail;
 
+namespace {
+
+// The rig solve, second half: the depth scale. Two measurements, each the
+// sum of two unknowns (in logs, all small): the casing's depth against the
+// reported height is depth scale minus height error; the matched steps
+// (measured with the plane's scale) against the rail's are depth scale plus
+// rail scale error. With each unknown's sigma as its prior, the most likely
+// depth scale is the weighted mean below. The matched steps are rescaled to
+// it, and the camera's height follows from the casing's depth.
+void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& step_x, std::vector<double>& step_y,
+                 std::span<const uint8_t> use, std::span<const double> rail, const PinholeCamera& camera,
+                 const StitchConfig& cfg) {
+    rig.pairs_used = static_cast<int>(std::count(use.begin(), use.end(), uint8_t{1}));
+    const double wa = 1.0 / (cfg.depth_scale_sigma * cfg.depth_scale_sigma);
+    const double sb = cfg.height_sigma_mm / camera.height_mm;
+    const double wb = 1.0 / (sb * sb);
+    double num = wb * plane_log_scale, den = wa + wb;
+    if (rig.pairs_used >= 2) {
+        // The rail's scale against the steps: the slope of the positions
+        // with the slope all but free. Each stop's rail error enters it
+        // through the ends of the chain only, and its standard error says
+        // how much (a short chain, or one broken by fallbacks, says little).
+        const LineSolve free = solve_positions_on_line(rail, step_y, use, cfg.rail_sigma_mm, cfg.match_sigma_mm,
+                                                       1.0, 1.0);
+        if (free.slope > 0.5) {
+            const double steps_log_scale = plane_log_scale + std::log(free.slope);
+            const double sd = free.slope_sd / free.slope;
+            const double we = 1.0 / (cfg.rail_scale_sigma * cfg.rail_scale_sigma + sd * sd);
+            num += we * steps_log_scale;
+            den += we;
+        }
+    }
+    const double log_scale = num / den;
+    rig.depth_scale = std::exp(log_scale);
+    rig.height_mm = rig.casing_distance_mm / rig.depth_scale;
+    const double gain = std::exp(plane_log_scale - log_scale);
+    for (size_t i = 0; i < step_x.size(); ++i) {
+        step_x[i] *= gain;
+        step_y[i] *= gain;
+    }
+}
+
+} // namespace
+
 Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
               const StitchConfig& config) {
     if (frames.empty())
@@ -236,7 +295,8 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
     if (config.method == StitchMethod::Orthographic) {
         const double z_near = camera.height_mm - config.max_height_mm;
         const double reach_px = std::max(std::abs(region.x_min_mm), std::abs(region.x_max_mm)) * camera.fx / z_near;
-        const int margin = config.edge_guard_px + 12;
+        // (A tilted rig sees the region shifted: 40 px holds 3 deg.)
+        const int margin = config.edge_guard_px + 12 + (config.self_calibrate ? 40 : 0);
         const int col0 = std::clamp(static_cast<int>(camera.cx - reach_px) - margin, 0, camera.width);
         const int col1 = std::clamp(static_cast<int>(camera.cx + reach_px) + margin, col0, camera.width);
         band = cv::Rect(col0, 0, col1 - col0, camera.height);
@@ -249,19 +309,53 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         cv::cvtColor(frames[i].rgb(band), dst, cv::COLOR_BGR2GRAY);
     }
 
+    std::vector<std::string> warnings;
+    // The rig solve, first half: roll, pitch and the depth to the casing.
+    RigSolve rig;
+    PinholeCamera cam = camera;
+    const bool calibrate = config.method == StitchMethod::Orthographic && config.self_calibrate;
+    double plane_log_scale = 0.0; // ln(depth to the casing / reported height)
+    if (calibrate) {
+        const CasingPlane plane = fit_casing_plane(frames, band, camera, config);
+        constexpr double kDeg = 180.0 / 3.14159265358979323846;
+        const double roll = std::asin(std::clamp(-plane.normal[0], -1.0, 1.0)) * kDeg;
+        const double pitch = std::atan2(-plane.normal[1], plane.normal[2]) * kDeg;
+        plane_log_scale = plane.ok ? std::log(plane.distance_mm / camera.height_mm) : 0.0;
+        // Past these the rig is not merely off but mounted wrong, or the
+        // "casing" is something else: use it as reported and say so.
+        constexpr double kMaxTiltDeg = 5.0, kMaxLogScale = 0.1;
+        if (!plane.ok)
+            rig.note = plane.note;
+        else if (std::abs(roll) > kMaxTiltDeg || std::abs(pitch) > kMaxTiltDeg || std::abs(plane_log_scale) > kMaxLogScale)
+            rig.note = "the casing plane is implausible (roll " + std::to_string(roll) + " deg, pitch " +
+                       std::to_string(pitch) + " deg, " + std::to_string(plane.distance_mm) + " mm away)";
+        if (rig.note.empty()) {
+            rig.solved = true;
+            rig.roll_deg = roll;
+            rig.pitch_deg = pitch;
+            rig.casing_distance_mm = plane.distance_mm;
+            rig.height_mm = camera.height_mm;
+            rig.plane_rms_mm = plane.rms_mm;
+            rig.plane_samples = plane.samples;
+            cam.tilt = rig_tilt(roll, pitch);
+            cam.depth_scale = std::exp(plane_log_scale);
+        } else {
+            warnings.push_back("rig solve: " + rig.note + "; the rig is taken as reported");
+        }
+    }
+
     std::vector<HeightSpan> spans(n, HeightSpan{config.min_height_mm, config.max_height_mm});
     if (config.method == StitchMethod::Orthographic)
         for (size_t i = 0; i < n; ++i)
-            spans[i] = frame_heights(frames[i], band, camera, config);
+            spans[i] = frame_heights(frames[i], band, cam, config);
 
     std::vector<PairOffset> pairs(n - 1);
     std::vector<double> step_x(n - 1), step_y(n - 1);
     std::vector<uint8_t> use(n - 1);
-    std::vector<std::string> warnings;
     for (size_t i = 0; i + 1 < n; ++i) {
         const PairMatch pm = config.method == StitchMethod::Orthographic
                                  ? match_pair_ortho(frames[i], gray[i], spans[i], frames[i + 1], gray[i + 1],
-                                                    spans[i + 1], reported[i], reported[i + 1], camera, region,
+                                                    spans[i + 1], reported[i], reported[i + 1], cam, region,
                                                     config)
                                  : match_pair_frames(gray[i], gray[i + 1], reported[i], reported[i + 1], camera,
                                                      config);
@@ -286,17 +380,43 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         rep_x[i] = reported[i].x;
         rep_y[i] = reported[i].y;
     }
-    const auto xs = solve_positions(rep_x, step_x, use, config.rail_sigma_mm, config.match_sigma_mm);
-    const auto ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
+    std::vector<double> xs, ys;
+    if (rig.solved) {
+        solve_scale(rig, plane_log_scale, step_x, step_y, use, rep_y, camera, config);
+        cam.depth_scale = rig.depth_scale;
+        cam.height_mm = rig.height_mm;
+        // Across the bed the positions lie on the drift's line, along it on
+        // the rail's scale: both are free, so a steady drift or a rail that
+        // is long is followed, not pulled back to the reported positions.
+        const LineSolve sx = solve_positions_on_line(rep_y, step_x, use, config.rail_sigma_mm, config.match_sigma_mm,
+                                                     0.0, config.drift_sigma_mm_per_m / 1000.0);
+        const LineSolve sy = solve_positions_on_line(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm,
+                                                     1.0, config.rail_scale_sigma);
+        xs = sx.position_mm;
+        ys = sy.position_mm;
+        rig.drift_mm_per_m = sx.slope * 1000.0;
+        rig.rail_scale = sy.slope;
+        double sq = 0.0;
+        for (size_t i = 0; i + 1 < n; ++i)
+            if (use[i]) {
+                const double ex = xs[i + 1] - xs[i] - step_x[i], ey = ys[i + 1] - ys[i] - step_y[i];
+                sq += ex * ex + ey * ey;
+            }
+        rig.step_rms_mm = rig.pairs_used > 0 ? std::sqrt(sq / (2.0 * rig.pairs_used)) : 0.0;
+    } else {
+        xs = solve_positions(rep_x, step_x, use, config.rail_sigma_mm, config.match_sigma_mm);
+        ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
+    }
     std::vector<cv::Point2d> cams(n);
     for (size_t i = 0; i < n; ++i)
         cams[i] = {xs[i], ys[i]};
 
     Mosaic m = config.method == StitchMethod::Orthographic
-                   ? compose_orthographic(frames, gray, camera, region, config, cams)
+                   ? compose_orthographic(frames, gray, cam, region, config, cams)
                    : compose_row_append(frames, camera, region, cams);
     m.pairs = std::move(pairs);
     m.camera_mm = std::move(cams);
+    m.rig = rig;
     warnings.insert(warnings.end(), m.warnings.begin(), m.warnings.end());
     m.warnings = std::move(warnings);
     return m;

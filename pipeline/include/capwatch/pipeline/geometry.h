@@ -26,10 +26,26 @@ struct PinholeCamera {
     double depth_unit_mm = 0.1;   // depth image value * unit = Z in mm
     double height_mm = 749.0;     // optical centre above the casing
 
+    // What the stitcher's rig solve finds (stitch.h); as reported, the rig
+    // looks straight down and its depth is true. `tilt` turns a bed offset
+    // from the optical centre (dx, dy, height_mm - h) into the tilted
+    // camera's coordinates, whose third is the depth; reported depth is
+    // `depth_scale` times the true depth.
+    cv::Matx33d tilt = cv::Matx33d::eye();
+    double depth_scale = 1.0;
+
     // Bed millimetres per image pixel at the casing plane.
     double mm_per_px_x() const { return height_mm / fx; }
     double mm_per_px_y() const { return height_mm / fy; }
+    bool looks_straight_down() const { return tilt == cv::Matx33d::eye(); }
+    // Pixel of the bed point (dx, dy) from the optical centre at height h,
+    // and its depth along the optical axis (true mm); false behind the camera.
+    bool project(double dx, double dy, double h, double& u, double& v, double& z) const;
 };
+
+// The tilt of a rig rolled about the rail's axis (bed y), then pitched about
+// bed x, in degrees (camera from nadir; the rig solve assumes no yaw).
+cv::Matx33d rig_tilt(double roll_deg, double pitch_deg);
 
 // Maps raster pixels to bed coordinates: pixel (u, v) covers
 // x = x0_mm + (u + 0.5) * mm_per_px_x, y = y0_mm + (v + 0.5) * mm_per_px_y.

@@ -68,6 +68,35 @@ struct StitchConfig {
     double fill_reach_mm = 12.0;   // unknown heights beside known ones are filled from the lower
                                    //   neighbours (occlusion and edge holes are the background);
                                    //   0 disables
+    // The rig solve (orthographic method): the camera's roll and pitch from
+    // the casing plane, the depth scale, the rail's scale and the carriage's
+    // drift from the overlaps, weighed against how far each can be off.
+    bool self_calibrate = true;
+    double height_sigma_mm = 1.0;        // error of the reported camera height (measured with care)
+    double depth_scale_sigma = 0.01;     // scale error of the stereo depth
+    double rail_scale_sigma = 0.005;     // error of the rail's steps/mm
+    double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
+};
+
+// What the rig solve found. Scale has three references that can each be off
+// (the depth, the reported height, the rail) and only two measurements (the
+// casing's depth, the matched steps against the rail's): the depth scale is
+// the most likely split given the sigmas above. Yaw and drift look alike
+// from the frames; the solve takes all of it as drift.
+struct RigSolve {
+    bool solved = false;            // false: the rig as reported (turned off, or too little casing)
+    double roll_deg = 0.0;          // about the rail's axis
+    double pitch_deg = 0.0;         // about the cross-bed axis
+    double casing_distance_mm = 0.0;// optical centre to the casing plane, as the depth reads it
+    double height_mm = 0.0;         // ... in true mm: the camera's height, solved
+    double depth_scale = 1.0;       // reported depth / true depth
+    double rail_scale = 1.0;        // true travel / reported travel
+    double drift_mm_per_m = 0.0;    // camera x per metre of rail
+    double plane_rms_mm = 0.0;      // the casing samples about their plane
+    int plane_samples = 0;
+    double step_rms_mm = 0.0;       // matched steps about the solved positions (RMS of x and y)
+    int pairs_used = 0;
+    std::string note;               // why it was not solved
 };
 
 struct PairOffset {
@@ -86,6 +115,7 @@ struct Mosaic {
     Raster raster;
     std::vector<PairOffset> pairs;        // frames.size() - 1 entries
     std::vector<cv::Point2d> camera_mm;   // estimated optical-centre position per frame, bed mm
+    RigSolve rig;
     std::vector<std::string> warnings;
 };
 
@@ -117,6 +147,34 @@ MatchResult match_template(const cv::Mat& search, const cv::Mat& templ, double m
 std::vector<double> solve_positions(std::span<const double> reported, std::span<const double> step,
                                     std::span<const uint8_t> use_step, double rail_sigma_mm,
                                     double match_sigma_mm);
+
+// The same with each axis's priors on a line through the rail's zero:
+// c[i] ~ slope * reported[i] (weight 1/rail_sigma^2), with the slope itself
+// ~ slope_prior (weight 1/slope_sigma^2). Across the bed the slope is the
+// carriage's drift; along it, the rail's scale.
+struct LineSolve {
+    std::vector<double> position_mm;
+    double slope = 0.0;
+    double slope_sd = 0.0; // its standard error under the sigmas given
+};
+LineSolve solve_positions_on_line(std::span<const double> reported, std::span<const double> step,
+                                  std::span<const uint8_t> use_step, double rail_sigma_mm, double match_sigma_mm,
+                                  double slope_prior, double slope_sigma);
+
+// The casing plane seen by every frame's depth, pooled: a robust fit of
+// 1/Z = c . ((u - cx)/fx, (v - cy)/fy, 1), which a plane obeys exactly, to
+// the farthest common surface within `band`. Its normal gives the rig's
+// roll and pitch, 1/|c| the depth to the casing.
+struct CasingPlane {
+    bool ok = false;
+    cv::Vec3d normal{0, 0, 1};  // unit, camera coordinates
+    double distance_mm = 0.0;   // as the depth reads it
+    double rms_mm = 0.0;
+    int samples = 0;
+    std::string note;
+};
+CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band, const PinholeCamera& camera,
+                             const StitchConfig& config);
 
 // Whether the depth at frame pixel (u, v) is likely foreground fattening:
 // the pixel lies on the near side of a depth step (within `guard_px` of a

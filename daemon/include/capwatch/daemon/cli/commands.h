@@ -26,7 +26,13 @@ struct SimulateOptions {
     std::optional<double> growth_rate_per_h;  // logistic rate of the diameter
     std::optional<double> depth_noise_scale;  // 1 = ~1.3 mm at 0.75 m
     std::optional<double> dark_frame_share;   // frames that come out black
+    std::optional<double> cap_height_scale;   // cap tops and stems times this
     bool no_picking = false;
+    // The camera as its calibration reports it (over camera.* in the config).
+    std::optional<double> fx, fy, cx, cy, camera_height_mm;
+    // The rig as it really is (over simulator.rig.*): errors nothing reports.
+    std::optional<double> height_error_mm, roll_deg, pitch_deg, yaw_deg, drift_mm_per_m, rail_scale_error,
+        depth_scale_error, depth_offset_mm;
 };
 
 int run_simulate(const Config& config, const SimulateOptions& options);

@@ -90,6 +90,10 @@ struct StitchSettings {
     double mm_per_px = 1.0;
     double rail_sigma_mm = 0.3, match_sigma_mm = 0.1;
     double average_reach_mm = 65.0;
+    // The rig solve (pipeline::StitchConfig).
+    bool self_calibrate = true;
+    double height_sigma_mm = 1.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
+    double drift_sigma_mm_per_m = 10.0;
 };
 
 struct SegmentSettings {
@@ -107,8 +111,21 @@ struct SegmentSettings {
     double min_marker_separation_mm = 19.5; // rd-guidenet
 };
 
+// How the simulated rig departs from what it reports (sim::BedScenario::Rig):
+// the errors a stitcher must find for itself.
+struct SimRigConfig {
+    double height_error_mm = 0;         // true optical-centre height minus camera.height_mm
+    double roll_deg = 0, pitch_deg = 0, yaw_deg = 0;
+    std::optional<double> drift_mm_per_m; // carriage drift across the bed (unset: the preset's)
+    double rail_scale_error = 0;        // true travel / reported travel - 1
+    double depth_scale_error = 0;       // reported Z / true Z - 1
+    double depth_offset_mm = 0;         // added to every reported Z
+};
+
 struct SimulatorConfig {
     std::string scenario = "default";
+    double cap_height_scale = 1.0;      // cap tops and stems times this
+    SimRigConfig rig;
     long long seed = 1;
     double start_h = 26.0;
     double bed_time_scale = 1.0;        // capwatchd on the simulator: bed seconds per real second

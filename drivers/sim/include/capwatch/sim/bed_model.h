@@ -45,6 +45,7 @@ struct BedScenario {
     double final_diameter_max_mm = 65.0;
     double growth_rate_per_h = 0.09;   // logistic rate of the diameter
     double growth_rate_sd = 0.015;
+    double cap_height_scale = 1.0;     // cap tops and stems times this (real beds: 0.8-1.4)
 
     // Picking sessions remove caps that reached picking size.
     bool picking = true;
@@ -64,6 +65,20 @@ struct BedScenario {
     double rail_sigma_mm = 0.25;       // per-stop position error along the rail
     double rail_x_drift_mm_per_m = 0.8;// carriage drift across the bed
     double rail_x_wobble_mm = 0.15;
+
+    // The physical rig where it departs from what the capture set reports
+    // (capture.yaml's camera and each frame's rail_mm): what a stitcher must
+    // find out for itself. Intrinsics (fx, fy, cx, cy) are not here: the
+    // camera's calibration reports them, so they vary through the camera config.
+    struct Rig {
+        double height_error_mm = 0;    // true optical-centre height minus the reported one
+        double roll_deg = 0;           // about the rail's axis: tilts the view across the bed
+        double pitch_deg = 0;          // about the cross-bed axis: tilts it along the rail
+        double yaw_deg = 0;            // about the optical axis
+        double rail_scale_error = 0;   // true travel / reported travel - 1 (steps/mm off)
+        double depth_scale_error = 0;  // reported Z / true Z - 1
+        double depth_offset_mm = 0;    // added to every reported Z
+    } rig;
 
     // Bed time of the first scan of a capture set.
     double start_h = 26.0;

@@ -37,12 +37,16 @@ struct Mesh {
     void update_bounds();
 };
 
-// Pinhole looking straight down from (cam_x, cam_y) at height `height_mm`.
+// Pinhole at (cam_x, cam_y) `height_mm` above the casing. Looking straight
+// down, a bed point's camera coordinates are (x - cam_x, y - cam_y,
+// height_mm - h); `rotation` turns them into those of a tilted camera
+// (roll, pitch, yaw of the rig), whose third coordinate is the depth.
 struct View {
     int width = 1280, height = 720;
     double fx = 693, fy = 693, cx = 639.5, cy = 359.5;
     double height_mm = 749.0;
     double cam_x = 0, cam_y = 0;
+    cv::Matx33d rotation = cv::Matx33d::eye();
     // Whether any part of a mesh can project into the image.
     bool may_see(const Mesh& mesh) const;
 };
@@ -57,5 +61,9 @@ struct GBuffer {
 };
 
 void rasterize(const Mesh& mesh, const View& view, GBuffer& gbuffer);
+
+// Camera-from-nadir rotation of a rig rolled about the rail's axis (bed y),
+// pitched about bed x and yawed about the optical axis, in degrees.
+cv::Matx33d rig_rotation(double roll_deg, double pitch_deg, double yaw_deg);
 
 } // namespace capwatch::sim

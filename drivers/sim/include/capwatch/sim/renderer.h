@@ -51,7 +51,7 @@ public:
     // Thread-safe: frames of one scene may be rendered in parallel.
     RenderedFrame render(const SimScene& scene, cv::Point2d camera_pos_mm, uint64_t frame_seed) const;
 
-    const SimCamera& camera() const { return m_camera; }
+    const SimCamera& camera() const { return m_camera; } // as it really is
 
 private:
     void build_static_meshes();
@@ -60,7 +60,8 @@ private:
     void add_depth_artefacts(RenderedFrame& frame, uint64_t seed) const;
 
     const BedModel& m_model;
-    SimCamera m_camera;
+    SimCamera m_camera;           // the true camera: the rig's height error applied
+    cv::Matx33d m_rotation;       // the rig's roll, pitch and yaw
     std::vector<Mesh> m_static; // casing, rims, floor
 };
 

@@ -1,0 +1,145 @@
+// The rig solve's two measurements: the casing plane in every frame's depth
+// (roll, pitch, the depth to the casing) and the rail positions on a line
+// (the carriage's drift, the rail's scale).
+#include "internal.h"
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace capwatch::pipeline {
+
+CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band, const PinholeCamera& cam,
+                             const StitchConfig& cfg) {
+    CasingPlane out;
+    // A sparse grid of samples is plenty for three unknowns: 8 px apart,
+    // ~8,000 a frame.
+    constexpr int kStridePx = 8;
+    struct Sample {
+        cv::Vec3d f; // ((u - cx)/fx, (v - cy)/fy, 1)
+        double z;    // reported depth, mm
+    };
+    std::vector<Sample> samples;
+    const double unit = cam.depth_unit_mm;
+    // Anything a generous rig error could put at a plausible height.
+    const double z_lo = 0.9 * (cam.height_mm - cfg.max_height_mm), z_hi = 1.1 * (cam.height_mm - cfg.min_height_mm);
+    for (const Frame& frame : frames)
+        for (int v = band.y + kStridePx / 2; v < band.y + band.height; v += kStridePx) {
+            const uint16_t* row = frame.depth.ptr<uint16_t>(v);
+            for (int u = band.x + kStridePx / 2; u < band.x + band.width; u += kStridePx) {
+                const double z = row[u] * unit;
+                if (row[u] && z >= z_lo && z <= z_hi)
+                    samples.push_back({{(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0}, z});
+            }
+        }
+    constexpr size_t kMinSamples = 1000;
+    if (samples.size() < kMinSamples) {
+        out.note = "too little depth to find the casing (" + std::to_string(samples.size()) + " samples)";
+        return out;
+    }
+    // Start from the commonest depth within 10 % of the reported height
+    // (1 mm bins, summed over 9: the casing's relief and clumps spread it):
+    // the casing covers more of a bed than caps, whose tops spread over
+    // 60 mm, or rims. (The floor beside the bins is flat, so its peak is
+    // sharp: it lies 300 mm down, outside the range.)
+    const double m_lo = 0.9 * cam.height_mm;
+    const int bins = static_cast<int>(std::ceil(0.2 * cam.height_mm)) + 1;
+    std::vector<double> hist(static_cast<size_t>(bins), 0.0);
+    for (const Sample& s : samples) {
+        const int b = static_cast<int>(s.z - m_lo);
+        if (b >= 0 && b < bins)
+            hist[static_cast<size_t>(b)] += 1.0;
+    }
+    int peak = 0;
+    double best = -1.0;
+    for (int b = 0; b < bins; ++b) {
+        double sum = 0.0;
+        for (int k = std::max(0, b - 4); k <= std::min(bins - 1, b + 4); ++k)
+            sum += hist[static_cast<size_t>(k)];
+        if (sum > best) {
+            best = sum;
+            peak = b;
+        }
+    }
+    cv::Vec3d c(0.0, 0.0, 1.0 / (m_lo + peak + 0.5));
+    // Least squares on the inliers, with the band narrowing: 10 mm holds a
+    // 1 deg tilt across the view before the first fit; 3 mm keeps the
+    // casing's relief and drops caps (a rim stands at least 3 mm up).
+    size_t inliers = 0;
+    for (const double tol_mm : {10.0, 6.0, 4.0, 3.0, 3.0}) {
+        cv::Matx33d a = cv::Matx33d::zeros();
+        cv::Vec3d b(0, 0, 0);
+        inliers = 0;
+        for (const Sample& s : samples) {
+            const double q = c.dot(s.f);
+            if (!(q > 0.0) || std::abs(s.z - 1.0 / q) > tol_mm)
+                continue;
+            a += s.f * s.f.t();
+            b += s.f * (1.0 / s.z);
+            ++inliers;
+        }
+        if (inliers < kMinSamples) {
+            out.note = "no plane of casing in the depth (" + std::to_string(inliers) + " samples within " +
+                       std::to_string(static_cast<int>(tol_mm)) + " mm)";
+            return out;
+        }
+        c = a.solve(b, cv::DECOMP_CHOLESKY);
+    }
+    double sq = 0.0;
+    for (const Sample& s : samples) {
+        const double q = c.dot(s.f);
+        const double r = q > 0.0 ? s.z - 1.0 / q : 1e9;
+        if (std::abs(r) <= 3.0)
+            sq += r * r;
+    }
+    out.ok = true;
+    out.distance_mm = 1.0 / cv::norm(c);
+    out.normal = c * out.distance_mm;
+    out.rms_mm = std::sqrt(sq / static_cast<double>(inliers));
+    out.samples = static_cast<int>(inliers);
+    return out;
+}
+
+LineSolve solve_positions_on_line(std::span<const double> reported, std::span<const double> step,
+                                  std::span<const uint8_t> use_step, double rail_sigma_mm, double match_sigma_mm,
+                                  double slope_prior, double slope_sigma) {
+    const int n = static_cast<int>(reported.size());
+    LineSolve out;
+    if (n == 0)
+        return out;
+    // Normal equations of the positions and the slope (unknown n): small
+    // (18 x 18 for a scan), so a dense Cholesky is the simple way.
+    const double wr = 1.0 / (rail_sigma_mm * rail_sigma_mm);
+    const double wm = 1.0 / (match_sigma_mm * match_sigma_mm);
+    const double ws = 1.0 / (slope_sigma * slope_sigma);
+    cv::Mat1d a(n + 1, n + 1, 0.0), b(n + 1, 1, 0.0);
+    for (int i = 0; i < n; ++i) {
+        const double r = reported[static_cast<size_t>(i)];
+        a(i, i) += wr;
+        a(i, n) -= wr * r;
+        a(n, i) -= wr * r;
+        a(n, n) += wr * r * r;
+    }
+    for (int i = 0; i + 1 < n; ++i) {
+        if (!use_step[static_cast<size_t>(i)])
+            continue;
+        const double st = step[static_cast<size_t>(i)];
+        a(i, i) += wm;
+        a(i + 1, i + 1) += wm;
+        a(i, i + 1) -= wm;
+        a(i + 1, i) -= wm;
+        b(i) -= wm * st;
+        b(i + 1) += wm * st;
+    }
+    a(n, n) += ws;
+    b(n) += ws * slope_prior;
+    cv::Mat1d x;
+    cv::solve(a, b, x, cv::DECOMP_CHOLESKY);
+    out.position_mm.assign(x.begin(), x.begin() + n);
+    out.slope = x(n);
+    const cv::Mat1d cov = a.inv(cv::DECOMP_CHOLESKY);
+    out.slope_sd = std::sqrt(std::max(0.0, cov(n, n)));
+    return out;
+}
+
+} // namespace capwatch::pipeline

@@ -1,0 +1,139 @@
+// The stitcher on simulated rigs that are not what they report: tilted,
+// drifting, with a long rail or a biased depth. Each variation is checked
+// with the rig solve on (it must find the variation and keep the mosaic
+// true) and off (the same figure must fail, so the test proves the solve).
+// Seeds 301-309 are the tests' own: not the generalisation suite's held-out
+// seeds, and not the ones the solve was tuned on.
+//
+// Where a bound is not the target it is what the solve reaches,
+// with its cause: matched steps along the rail read 0.1-0.2 % long on every
+// seed tried (cause not found; see pipeline/README.md), so with the rail's
+// scale free the far stops land 1.5-2 mm along, drift or none.
+#include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/convert.h"
+#include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/tools/stitch_check.h"
+
+#include <catch2/catch.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+using namespace capwatch;
+
+namespace {
+
+struct Result {
+    pipeline::RigSolve rig;
+    cv::Point2d mean_cap_offset_mm;  // mosaic - truth, over caps seen whole
+    double median_cap_error_mm = 0;
+    double worst_position_error_mm = 0; // solved camera position against the truth, over the stops
+    double casing_height_share = 0;
+};
+
+Result stitch_rig(const app::Config& config, bool self_calibrate) {
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const app::SimulatedScan scan = sim.scan(1, 30.0, 0);
+    const auto info = app::capture_info(config, "");
+    const pipeline::PinholeCamera camera = app::to_pipeline(info.camera);
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    pipeline::StitchConfig cfg = app::to_pipeline(config.stitch);
+    cfg.self_calibrate = self_calibrate;
+    const pipeline::Mosaic m = pipeline::stitch(frames, camera, app::to_pipeline(info.bed), cfg);
+    const app::StitchAccuracy acc = app::check_stitch(sim.model(), scan, m, camera);
+    Result r;
+    r.rig = m.rig;
+    for (const auto& o : acc.cap_centre_offset_mm)
+        r.mean_cap_offset_mm += o / static_cast<double>(acc.cap_centre_offset_mm.size());
+    std::vector<double> e = acc.cap_centre_error_mm;
+    std::sort(e.begin(), e.end());
+    r.median_cap_error_mm = e.empty() ? 1e9 : e[e.size() / 2];
+    for (size_t i = 0; i < scan.frames.size(); ++i)
+        r.worst_position_error_mm =
+            std::max(r.worst_position_error_mm, cv::norm(m.camera_mm[i] - scan.frames[i].true_position_mm));
+    r.casing_height_share = acc.casing_height_share();
+    UNSCOPED_INFO("rig solve " << (self_calibrate ? "on" : "off") << ": roll " << m.rig.roll_deg << " pitch "
+                  << m.rig.pitch_deg << " depth scale " << m.rig.depth_scale << " height " << m.rig.height_mm
+                  << " rail scale " << m.rig.rail_scale << " drift " << m.rig.drift_mm_per_m << " mm/m; mean cap offset "
+                  << r.mean_cap_offset_mm << " mm, median cap error " << r.median_cap_error_mm
+                  << " mm, worst stop " << r.worst_position_error_mm << " mm, casing within 3 mm "
+                  << r.casing_height_share);
+    return r;
+}
+
+app::Config rig_config(long long seed) {
+    app::Config config = app::default_config();
+    config.simulator.seed = seed;
+    return config;
+}
+
+} // namespace
+
+TEST_CASE("A rolled and pitched camera: the solve finds the tilt and the mosaic stays on the bed",
+          "[sim][slow][rig]") {
+    app::Config config = rig_config(301);
+    config.simulator.rig.roll_deg = 1.0;
+    config.simulator.rig.pitch_deg = -0.8;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    CHECK(on.rig.roll_deg == Approx(1.0).margin(0.08));
+    CHECK(on.rig.pitch_deg == Approx(-0.8).margin(0.08));
+    CHECK(cv::norm(on.mean_cap_offset_mm) < 0.7);
+    CHECK(on.median_cap_error_mm < 1.2);
+    // Taken as looking straight down, a 1 deg roll moves the whole bed
+    // 13 mm across and the pitch 10 mm along.
+    const Result off = stitch_rig(config, false);
+    CHECK_FALSE(off.rig.solved);
+    CHECK(cv::norm(off.mean_cap_offset_mm) > 8.0);
+}
+
+TEST_CASE("A drifting carriage on a long rail: the solve follows both to the far end", "[sim][slow][rig]") {
+    app::Config config = rig_config(302);
+    config.simulator.rig.drift_mm_per_m = 5.0;
+    config.simulator.rig.rail_scale_error = 0.004;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    CHECK(on.rig.drift_mm_per_m == Approx(5.0).margin(0.7));
+    CHECK(on.rig.rail_scale == Approx(1.004).margin(0.0025));
+    CHECK(on.worst_position_error_mm < 2.5);
+    // Anchored on the reported positions, the far stops are pulled back
+    // by most of 4.8 mm across and 3.8 mm along (measured: 5.1 mm).
+    const Result off = stitch_rig(config, false);
+    CHECK(off.worst_position_error_mm > 4.0);
+}
+
+TEST_CASE("A depth that reads 1 % long: the solve rescales it and the casing sits at height 0",
+          "[sim][slow][rig]") {
+    app::Config config = rig_config(303);
+    config.simulator.rig.depth_scale_error = 0.01;
+    config.simulator.rig.depth_offset_mm = 1.5;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    // 1 % and 1.5 mm at 749 mm read as a 1.2 % scale.
+    CHECK(on.rig.depth_scale == Approx(1.012).margin(0.002));
+    CHECK(on.rig.height_mm == Approx(749.0).margin(1.5));
+    // The rig as reported reads 86-88 % here (casing beside caps is filled).
+    CHECK(on.casing_height_share > 0.8);
+    CHECK(on.median_cap_error_mm < 1.2);
+    // Unsolved, the casing reads 9 mm deep: almost no casing height is within 3 mm.
+    const Result off = stitch_rig(config, false);
+    CHECK(off.casing_height_share < 0.2);
+}
+
+TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][rig]") {
+    app::Config config = rig_config(304);
+    config.simulator.rig.drift_mm_per_m = 0.0;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    CHECK(std::abs(on.rig.roll_deg) < 0.05);
+    CHECK(std::abs(on.rig.pitch_deg) < 0.05);
+    CHECK(on.rig.depth_scale == Approx(1.0).margin(0.002));
+    CHECK(on.rig.rail_scale == Approx(1.0).margin(0.003));
+    CHECK(std::abs(on.rig.drift_mm_per_m) < 0.7);
+    CHECK(on.rig.plane_rms_mm < 2.0);
+    CHECK(on.rig.step_rms_mm < 0.1);
+    CHECK(on.worst_position_error_mm < 2.5);
+}
+

@@ -86,6 +86,8 @@ stitch:
   height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre
   depth_scale_sigma: 0.01
   rail_scale_sigma: 0.005
+  solve_rail_scale: false  # follow the matched steps' scale along the rail: they read 0.1-0.2 %
+                           #   long on the simulator (cause not found), more than a calibrated rail is off
   drift_sigma_mm_per_m: 10.0
 
 segment:

@@ -53,6 +53,8 @@ stitch:
                            #   the rig solve takes its scale mostly from it
   depth_scale_sigma: 0.01  # ... the stereo depth's scale
   rail_scale_sigma: 0.005  # ... the rail's steps/mm
+  solve_rail_scale: false  # follow the matched steps' scale along the rail: they read 0.1-0.2 %
+                           #   long on the simulator (cause not found), more than a calibrated rail is off
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
 
 segment:

@@ -33,6 +33,7 @@ add_library(capwatch_app STATIC
   src/farm/ingest.cpp
   src/tools/evaluate.cpp
   src/tools/stitch_check.cpp
+  src/tools/generalise.cpp
 )
 target_include_directories(capwatch_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_compile_definitions(capwatch_app PRIVATE

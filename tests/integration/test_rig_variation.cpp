@@ -8,7 +8,8 @@
 // Where a bound is not the issue's target it is what the solve reaches,
 // with its cause: matched steps along the rail read 0.1-0.2 % long on every
 // seed tried (cause not found; see pipeline/README.md), so with the rail's
-// scale free the far stops land 1.5-2 mm along, drift or none.
+// scale solved (stitch.solve_rail_scale, off by default) the far stops land
+// 1.5-2 mm along.
 #include "capwatch/daemon/common/config.h"
 #include "capwatch/daemon/common/convert.h"
 #include "capwatch/daemon/common/sim_scan.h"
@@ -89,19 +90,34 @@ TEST_CASE("A rolled and pitched camera: the solve finds the tilt and the mosaic 
     CHECK(cv::norm(off.mean_cap_offset_mm) > 8.0);
 }
 
-TEST_CASE("A drifting carriage on a long rail: the solve follows both to the far end", "[sim][slow][rig]") {
+TEST_CASE("A drifting carriage: the solve follows it to the far end", "[sim][slow][rig]") {
     app::Config config = rig_config(302);
     config.simulator.rig.drift_mm_per_m = 5.0;
-    config.simulator.rig.rail_scale_error = 0.004;
     const Result on = stitch_rig(config, true);
     REQUIRE(on.rig.solved);
     CHECK(on.rig.drift_mm_per_m == Approx(5.0).margin(0.7));
+    CHECK(on.worst_position_error_mm < 1.2);
+    // Anchored on the reported positions, the far stops are pulled back
+    // by most of the 4.8 mm.
+    const Result off = stitch_rig(config, false);
+    CHECK(off.worst_position_error_mm > 2.5);
+}
+
+TEST_CASE("A rail 0.4 % long: with its scale solved the far end follows, within the steps' bias",
+          "[sim][slow][rig]") {
+    app::Config config = rig_config(305);
+    config.simulator.rig.rail_scale_error = 0.004;
+    config.stitch.solve_rail_scale = true;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
     CHECK(on.rig.rail_scale == Approx(1.004).margin(0.0025));
     CHECK(on.worst_position_error_mm < 2.5);
-    // Anchored on the reported positions, the far stops are pulled back
-    // by most of 4.8 mm across and 3.8 mm along (measured: 5.1 mm).
-    const Result off = stitch_rig(config, false);
-    CHECK(off.worst_position_error_mm > 4.0);
+    // Not solved (the default), the far stop is 3.8 mm short of the truth
+    // (the anchored solve leaves 3 mm of it).
+    config.stitch.solve_rail_scale = false;
+    const Result anchored = stitch_rig(config, true);
+    CHECK(anchored.rig.rail_scale == 1.0);
+    CHECK(anchored.worst_position_error_mm > 2.5);
 }
 
 TEST_CASE("A depth that reads 1 % long: the solve rescales it and the casing sits at height 0",
@@ -130,10 +146,10 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     CHECK(std::abs(on.rig.roll_deg) < 0.05);
     CHECK(std::abs(on.rig.pitch_deg) < 0.05);
     CHECK(on.rig.depth_scale == Approx(1.0).margin(0.002));
-    CHECK(on.rig.rail_scale == Approx(1.0).margin(0.003));
+    CHECK(on.rig.rail_scale == 1.0); // not solved by default
     CHECK(std::abs(on.rig.drift_mm_per_m) < 0.7);
     CHECK(on.rig.plane_rms_mm < 2.0);
     CHECK(on.rig.step_rms_mm < 0.1);
-    CHECK(on.worst_position_error_mm < 2.5);
+    CHECK(on.worst_position_error_mm < 1.0);
 }
 

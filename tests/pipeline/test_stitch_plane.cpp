@@ -55,12 +55,11 @@ TEST_CASE("Orthographic stitching measures the rail's real offsets", "[pipeline]
         }
     }
     SECTION("on lines with a free slope (the rig solve)") {
-        // The rig solve lets the rail's scale and the drift go free: the
-        // positions follow the steps up to a line, whose slope is what the
-        // steps say within their error (up to 0.15 px of 4.3 mm each, eight
-        // of them over 480 mm: 1.1 %).
+        // The rig solve lets the drift go free (and the rail's scale, when
+        // asked): the positions follow the steps up to a line across the
+        // bed, whose slope is what the steps say within their error.
         REQUIRE(m.rig.solved);
-        CHECK(m.rig.rail_scale == Approx(1.0).margin(0.011));
+        CHECK(m.rig.rail_scale == 1.0);
         CHECK(std::abs(m.rig.drift_mm_per_m) < 4.0);
         for (size_t i = 0; i + 1 < 9; ++i) {
             const cv::Point2d solved = m.camera_mm[i + 1] - m.camera_mm[i];

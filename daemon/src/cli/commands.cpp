@@ -103,7 +103,8 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
                                     std::to_string(config.simulator.seed) + ", " +
                                     std::to_string(simulator.model().total_caps()) + " caps in the flush";
     const auto writer = storage::CaptureSetWriter::create(opt.out, capture_info(config, description));
-    spdlog::info("simulating {} scan(s) every {} min into {} ({}; bed set up in {:.0f} ms)", opt.scans,
+    if (!opt.quiet)
+        spdlog::info("simulating {} scan(s) every {} min into {} ({}; bed set up in {:.0f} ms)", opt.scans,
                  config.schedule.interval_min, opt.out.string(), description, ms_since(t_setup));
 
     const auto t0 = Clock::now();
@@ -127,11 +128,14 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
         }
         writer.write_scan(info, images, simulator.ground_truth(scan, previous_h));
         previous_h = time_h;
+        if (opt.quiet)
+            continue;
         std::printf("scan %s  bed time %6.2f h  %3zu caps  %zu frames  %.2f s\n", info.scan_id.c_str(), time_h,
                     scan.state.caps.size(), scan.frames.size(), ms_since(ts) / 1000.0);
         std::fflush(stdout);
     }
-    std::printf("wrote %d scan(s) to %s in %.1f s\n", opt.scans, opt.out.string().c_str(), ms_since(t0) / 1000.0);
+    if (!opt.quiet)
+        std::printf("wrote %d scan(s) to %s in %.1f s\n", opt.scans, opt.out.string().c_str(), ms_since(t0) / 1000.0);
     return 0;
 }
 
@@ -231,32 +235,8 @@ double mean_of(const std::vector<double>& v) {
 } // namespace
 
 int run_eval(const Config&, const EvalOptions& opt) {
-    const storage::CaptureSet set = storage::CaptureSet::open(opt.capture_set);
-    const std::vector<std::string> exported = storage::exported_scan_ids(opt.exports);
-    if (exported.empty())
-        throw storage::FormatError(opt.exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
-    EvalSummary summary;
-    // Tracking is scored only where the exports were tracked (replay, the
-    // daemon). `capwatch segment` numbers each scan's caps afresh, 1 to N,
-    // and its scan.json has a "track" timing too (the contract's), so the
-    // ids tell: a tracker gives new caps new ids and retires picked ones,
-    // so over scans of a growing bed some scan's ids are not 1 to N.
-    bool renumbered_each_scan = true;
-    for (const std::string& id : exported) {
-        if (!set.has_ground_truth(id))
-            throw storage::FormatError((set.scan_dir(id) / "gt").string() +
-                                       ": no ground truth for exported scan " + id);
-        const storage::GroundTruth truth = set.read_ground_truth(id);
-        const storage::ScanExport prediction = storage::read_scan_export(opt.exports / id);
-        std::vector<int> ids;
-        for (const auto& m : prediction.mushrooms)
-            ids.push_back(m.id);
-        std::sort(ids.begin(), ids.end());
-        for (size_t k = 0; k < ids.size(); ++k)
-            renumbered_each_scan = renumbered_each_scan && ids[k] == static_cast<int>(k) + 1;
-        summary.add(score_scan(truth, prediction, opt.ignore_area_mm2));
-    }
-    const bool tracked = !renumbered_each_scan;
+    bool tracked = false;
+    const EvalSummary summary = evaluate_exports(opt.capture_set, opt.exports, opt.ignore_area_mm2, tracked);
 
     if (opt.json) {
         nlohmann::ordered_json j;

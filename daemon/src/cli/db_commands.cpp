@@ -116,10 +116,12 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
         std::snprintf(line, sizeof line, "scan %s  %3zu caps  %zu events  stitch+segment+track %.0f ms (load %.0f ms)",
                       info.scan_id.c_str(), caps, p.track.events.size(),
                       e.timing("stitch") + e.timing("segment") + e.timing("track"), load_ms);
-        progress(terminal, k + 1, infos.size(), line);
+        if (!opt.quiet)
+            progress(terminal, k + 1, infos.size(), line);
         k = after;
     }
-    std::printf("replayed %zu scan(s) into %s (%zu already stored); exports in %s; %.1f s\n", stored,
+    if (!opt.quiet)
+        std::printf("replayed %zu scan(s) into %s (%zu already stored); exports in %s; %.1f s\n", stored,
                 db_file.string().c_str(), skipped, export_root.string().c_str(),
                 std::chrono::duration<double>(Clock::now() - t_all).count());
     return 0;

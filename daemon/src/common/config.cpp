@@ -137,6 +137,7 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.height_sigma_mm = y.number("height_sigma_mm", 0.01, 500.0, s.height_sigma_mm);
     s.depth_scale_sigma = y.number("depth_scale_sigma", 1e-5, 1.0, s.depth_scale_sigma);
     s.rail_scale_sigma = y.number("rail_scale_sigma", 1e-5, 1.0, s.rail_scale_sigma);
+    s.solve_rail_scale = y.boolean("solve_rail_scale", s.solve_rail_scale);
     s.drift_sigma_mm_per_m = y.number("drift_sigma_mm_per_m", 0.001, 1000.0, s.drift_sigma_mm_per_m);
     y.reject_unknown_keys();
     return s;

@@ -35,6 +35,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.height_sigma_mm = s.height_sigma_mm;
     c.depth_scale_sigma = s.depth_scale_sigma;
     c.rail_scale_sigma = s.rail_scale_sigma;
+    c.solve_rail_scale = s.solve_rail_scale;
     c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
     return c;
 }

@@ -14,6 +14,7 @@
 #include "capwatch/daemon/common/scan_store.h"
 #include "capwatch/daemon/common/time_text.h"
 #include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/tools/generalise.h"
 #include "capwatch/daemon/tools/stitch_check.h"
 #include "capwatch/drivers/zed_camera.h"
 #include "capwatch/sim/rasterizer.h"
@@ -453,8 +454,17 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0, 100000));
     bool only_daemon = false;
     cli.add_flag("--daemon-only", only_daemon, "only the capwatchd run (and the database, when asked)");
+    std::string suite = "speed";
+    cli.add_option("--suite", suite, "speed (the figures below) or generalise (issue 15's held-out variants)")
+        ->check(CLI::IsMember({"speed", "generalise"}));
+    app::GeneraliseOptions generalise;
+    cli.add_option("--variant", generalise.only, "generalise: only these variants (names in the README)");
+    cli.add_option("--variant-scans", generalise.scans, "generalise: scans a variant")->check(CLI::Range(2, 500));
+    cli.add_flag("--keep", generalise.keep, "generalise: keep the capture sets and exports");
     CLI11_PARSE(cli, argc, argv);
     spdlog::set_level(spdlog::level::warn);
+    if (suite == "generalise")
+        return app::run_generalise(app::default_config(), generalise);
 
     app::Config config = app::default_config();
     const pipeline::PinholeCamera camera = app::to_pipeline(app::capture_info(config, "").camera);

@@ -307,4 +307,31 @@ double EvalSummary::mae(const std::vector<double>& errors) {
     return sum / static_cast<double>(errors.size());
 }
 
+EvalSummary evaluate_exports(const std::filesystem::path& capture_set, const std::filesystem::path& exports,
+                             double ignore_area_mm2, bool& tracked) {
+    const storage::CaptureSet set = storage::CaptureSet::open(capture_set);
+    const std::vector<std::string> exported = storage::exported_scan_ids(exports);
+    if (exported.empty())
+        throw storage::FormatError(exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
+    EvalSummary summary;
+    // Over scans of a growing bed some scan's ids are not 1 to N when a
+    // tracker numbered them.
+    bool renumbered_each_scan = true;
+    for (const std::string& id : exported) {
+        if (!set.has_ground_truth(id))
+            throw storage::FormatError((set.scan_dir(id) / "gt").string() + ": no ground truth for exported scan " + id);
+        const storage::GroundTruth truth = set.read_ground_truth(id);
+        const storage::ScanExport prediction = storage::read_scan_export(exports / id);
+        std::vector<int> ids;
+        for (const auto& m : prediction.mushrooms)
+            ids.push_back(m.id);
+        std::sort(ids.begin(), ids.end());
+        for (size_t k = 0; k < ids.size(); ++k)
+            renumbered_each_scan = renumbered_each_scan && ids[k] == static_cast<int>(k) + 1;
+        summary.add(score_scan(truth, prediction, ignore_area_mm2));
+    }
+    tracked = !renumbered_each_scan;
+    return summary;
+}
+
 } // namespace capwatch::app

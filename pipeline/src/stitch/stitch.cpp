@@ -390,12 +390,16 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         // is long is followed, not pulled back to the reported positions.
         const LineSolve sx = solve_positions_on_line(rep_y, step_x, use, config.rail_sigma_mm, config.match_sigma_mm,
                                                      0.0, config.drift_sigma_mm_per_m / 1000.0);
-        const LineSolve sy = solve_positions_on_line(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm,
-                                                     1.0, config.rail_scale_sigma);
         xs = sx.position_mm;
-        ys = sy.position_mm;
         rig.drift_mm_per_m = sx.slope * 1000.0;
-        rig.rail_scale = sy.slope;
+        if (config.solve_rail_scale) {
+            const LineSolve sy = solve_positions_on_line(rep_y, step_y, use, config.rail_sigma_mm,
+                                                         config.match_sigma_mm, 1.0, config.rail_scale_sigma);
+            ys = sy.position_mm;
+            rig.rail_scale = sy.slope;
+        } else {
+            ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
+        }
         double sq = 0.0;
         for (size_t i = 0; i + 1 < n; ++i)
             if (use[i]) {

@@ -75,6 +75,10 @@ struct StitchConfig {
     double height_sigma_mm = 1.0;        // error of the reported camera height (measured with care)
     double depth_scale_sigma = 0.01;     // scale error of the stereo depth
     double rail_scale_sigma = 0.005;     // error of the rail's steps/mm
+    bool solve_rail_scale = false;       // follow the matched steps' scale along the rail. Off: they read
+                                         //   0.1-0.2 % long on every simulated seed tried (cause not
+                                         //   found), more than a calibrated rail is off; the stops stay
+                                         //   anchored on the reported positions, as without the solve
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
 };
 
@@ -90,7 +94,7 @@ struct RigSolve {
     double casing_distance_mm = 0.0;// optical centre to the casing plane, as the depth reads it
     double height_mm = 0.0;         // ... in true mm: the camera's height, solved
     double depth_scale = 1.0;       // reported depth / true depth
-    double rail_scale = 1.0;        // true travel / reported travel
+    double rail_scale = 1.0;        // true travel / reported travel (1: not solved, solve_rail_scale)
     double drift_mm_per_m = 0.0;    // camera x per metre of rail
     double plane_rms_mm = 0.0;      // the casing samples about their plane
     int plane_samples = 0;

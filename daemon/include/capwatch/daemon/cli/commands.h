@@ -28,6 +28,7 @@ struct SimulateOptions {
     std::optional<double> dark_frame_share;   // frames that come out black
     std::optional<double> cap_height_scale;   // cap tops and stems times this
     bool no_picking = false;
+    bool quiet = false;                       // no line per scan (the bench's suites)
     // The camera as its calibration reports it (over camera.* in the config).
     std::optional<double> fx, fy, cx, cy, camera_height_mm;
     // The rig as it really is (over simulator.rig.*): errors nothing reports.
@@ -69,6 +70,7 @@ struct ReplayOptions {
     std::optional<std::filesystem::path> exports;  // default: <state_dir>/exports
     std::optional<std::string> track_method;       // bed | iou (the paper's)
     int threads = 0;
+    bool quiet = false;                            // no line per scan (the bench's suites)
 };
 
 int run_replay(const Config& config, const ReplayOptions& options);

@@ -14,6 +14,7 @@
 #include <opencv2/core.hpp>
 
 #include <array>
+#include <filesystem>
 #include <string>
 #include <utility>
 #include <vector>
@@ -110,5 +111,14 @@ struct EvalSummary {
     static double mae(const std::vector<double>& errors);
     TrackingFigures tracking() const;
 };
+
+// Scores every export under `exports` against `capture_set`'s truth (the
+// scans in export order). `tracked` says whether the exports carry track
+// ids: `capwatch segment` numbers each scan's caps afresh, 1 to N (and its
+// scan.json has a "track" timing too, the contract's), while a tracker
+// gives new caps new ids and retires picked ones. Throws FormatError when
+// there are no exports or a scan has no truth.
+EvalSummary evaluate_exports(const std::filesystem::path& capture_set, const std::filesystem::path& exports,
+                             double ignore_area_mm2, bool& tracked);
 
 } // namespace capwatch::app

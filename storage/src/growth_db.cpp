@@ -177,6 +177,18 @@ const char* const kMigrations[] = {
              pipeline_version, export_dir, clock_synced
       FROM scans;
     )sql",
+    // v8: whether each scan's mosaic passed the stitcher's rig gate
+    // (pipeline::rig_concern): a knocked camera or a slipped match shows
+    // here and in /api/v1/status, not only in the export's stitch.json.
+    R"sql(
+    ALTER TABLE scans ADD COLUMN geometry TEXT CHECK (geometry IN ('ok', 'suspect'));
+    ALTER TABLE scans ADD COLUMN geometry_note TEXT NOT NULL DEFAULT '';
+    DROP VIEW v1_scans;
+    CREATE VIEW v1_scans AS
+      SELECT scan_id, started_at, finished_at, status, reason, frames, caps,
+             pipeline_version, export_dir, clock_synced, geometry, geometry_note
+      FROM scans;
+    )sql",
 };
 static_assert(std::size(kMigrations) == kGrowthDbVersion);
 
@@ -273,8 +285,8 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
     try {
         Statement add_scan(db,
                            "INSERT INTO scans (scan_id, started_at, finished_at, started_s, status, reason, frames, "
-                           "timing_json, pipeline_version, config_hash, export_dir, clock_synced) "
-                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                           "timing_json, pipeline_version, config_hash, export_dir, clock_synced, geometry, geometry_note) "
+                           "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                            m_file);
         add_scan.bind(1, scan.scan_id).bind(2, scan.started_at).bind(3, scan.finished_at).bind(4, scan.started_s);
         add_scan.bind(5, scan.status).bind(6, scan.reason).bind(7, scan.frames).bind(8, scan.timing_json);
@@ -283,6 +295,11 @@ void GrowthDb::store_scan(const ScanRecord& scan, const std::vector<ObservationR
             add_scan.bind(12, *scan.clock_synced ? 1 : 0);
         else
             add_scan.bind_null(12);
+        if (scan.geometry.empty())
+            add_scan.bind_null(13);
+        else
+            add_scan.bind(13, scan.geometry);
+        add_scan.bind(14, scan.geometry_note);
         add_scan.run();
         const int64_t seq = sqlite3_last_insert_rowid(db);
         {
@@ -438,8 +455,8 @@ std::vector<ObservationRow> GrowthDb::recent_history(int mushroom_id, double win
 namespace {
 
 constexpr const char* kScanColumns =
-    "SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, s.timing_json, s.caps, s.seq "
-    "FROM scans s ";
+    "SELECT s.scan_id, s.started_at, s.finished_at, s.status, s.reason, s.frames, s.timing_json, s.caps, s.seq, "
+    "coalesce(s.geometry, ''), s.geometry_note FROM scans s ";
 
 ScanRow scan_of(const Statement& s) {
     ScanRow r;
@@ -451,6 +468,8 @@ ScanRow scan_of(const Statement& s) {
     r.frames = static_cast<int>(s.integer(5));
     r.timing_json = s.text(6);
     r.mushrooms = static_cast<int>(s.integer(7));
+    r.geometry = s.text(9);
+    r.geometry_note = s.text(10);
     return r;
 }
 

@@ -173,6 +173,8 @@ void write_scan_export(const fs::path& root, const ScanExport& scan, const std::
     write_image_file(dir.path() / "labels.png", scan.labels);
     write_image_file(dir.path() / "mosaic.png", scan.mosaic);
     write_image_file(dir.path() / "overlay.jpg", scan.overlay.empty() ? scan.mosaic : scan.overlay);
+    if (!scan.stitch_report.empty())
+        write_text_file(dir.path() / "stitch.json", scan.stitch_report);
     const auto timed_json = [&] {
         const double store_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
         ScanExport timed = scan;

@@ -16,7 +16,7 @@ namespace {
 // Depth frames of a flat casing `distance_mm` below a camera tilted by
 // `tilt` (camera from nadir), with a few caps standing on it.
 std::vector<Frame> tilted_plane_frames(const PinholeCamera& cam, const cv::Matx33d& tilt, double distance_mm,
-                                       int count) {
+                                       int count, int cap_every = 4, double cap_mm = 30.0) {
     std::vector<Frame> frames;
     for (int i = 0; i < count; ++i) {
         Frame f;
@@ -27,9 +27,11 @@ std::vector<Frame> tilted_plane_frames(const PinholeCamera& cam, const cv::Matx3
             for (int u = 0; u < cam.width; ++u) {
                 const cv::Vec3d ray = tilt.t() * cv::Vec3d((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0);
                 double z = distance_mm / ray[2]; // where the ray meets the plane
-                // A cap 30 mm tall every 50 px: nearer, and off the plane.
-                if ((u / 25 + v / 25 + i) % 4 == 0)
-                    z -= 30.0;
+                // Caps (30 mm tall, a quarter of the view by default): nearer,
+                // and off the plane. cap_every < 0: all but one cell in -cap_every.
+                const int cell = u / 25 + v / 25 + i;
+                if (cap_every > 0 ? cell % cap_every == 0 : cell % -cap_every != 0)
+                    z -= cap_mm;
                 f.depth.at<uint16_t>(v, u) = static_cast<uint16_t>(std::lround(z / cam.depth_unit_mm));
             }
         frames.push_back(std::move(f));
@@ -54,6 +56,59 @@ TEST_CASE("The casing plane gives a tilted camera's roll, pitch and distance", "
         CHECK(plane.distance_mm == Approx(752.0).margin(0.1));
         CHECK(plane.rms_mm < 0.1);
     }
+}
+
+TEST_CASE("Opened caps over most of the view are not taken for the casing", "[pipeline][rig]") {
+    // Two thirds of the view are flat cap tops 24 mm up (a dense flush at
+    // 33 h): the commonest depth, but not the farthest surface.
+    const PinholeCamera cam = testing::small_camera();
+    const CasingPlane plane = fit_casing_plane(tilted_plane_frames(cam, rig_tilt(0.4, 0.2), 749.0, 6, -3, 24.0),
+                                               cv::Rect(0, 0, cam.width, cam.height), cam, StitchConfig{});
+    REQUIRE(plane.ok);
+    CHECK(plane.distance_mm == Approx(749.0).margin(0.1));
+}
+
+TEST_CASE("A scan whose casing plane disagrees with the last scan's carries the last rig", "[pipeline][rig]") {
+    const PinholeCamera cam = testing::small_camera();
+    const testing::PlaneScan scan = testing::plane_scan(cam, 5, 60.0, [](int) { return cv::Point2d(0, 0); });
+    const BedRegion region{-290.0, 290.0, -150.0, 400.0};
+    const Mosaic first = stitch(scan.frames, cam, region, testing::small_stitch_config());
+    REQUIRE(first.rig.solved);
+    CHECK_FALSE(first.rig.carried);
+    CHECK(rig_concern(first.rig, nullptr).empty());
+    // The same frames with the depth 2 % long: a plane 15 mm farther.
+    std::vector<Frame> longer = scan.frames;
+    for (Frame& f : longer) {
+        f.depth = f.depth.clone();
+        f.depth.convertTo(f.depth, CV_16U, 1.02);
+    }
+    const Mosaic second = stitch(longer, cam, region, testing::small_stitch_config(), &first.rig);
+    REQUIRE(second.rig.solved);
+    CHECK(second.rig.carried);
+    CHECK(second.rig.casing_distance_mm == Approx(first.rig.casing_distance_mm));
+    CHECK_THAT(rig_concern(second.rig, &first.rig), Catch::Matchers::Contains("carried"));
+    // Without the previous scan, the same frames solve to the longer depth.
+    const Mosaic alone = stitch(longer, cam, region, testing::small_stitch_config());
+    CHECK_FALSE(alone.rig.carried);
+    CHECK(alone.rig.casing_distance_mm == Approx(749.0 * 1.02).margin(0.2));
+}
+
+TEST_CASE("The rig gate names what is out of bounds", "[pipeline][rig]") {
+    RigSolve ok;
+    ok.solved = true;
+    ok.plane_rms_mm = 1.4;
+    ok.step_rms_mm = 0.05;
+    CHECK(rig_concern(ok, nullptr).empty());
+    RigSolve slipped = ok;
+    slipped.step_rms_mm = 0.9;
+    CHECK_THAT(rig_concern(slipped, &ok), Catch::Matchers::Contains("matched steps 0.90 mm"));
+    RigSolve knocked = ok;
+    knocked.roll_deg = 0.5;
+    CHECK_THAT(rig_concern(knocked, &ok), Catch::Matchers::Contains("tilt moved 0.50 deg"));
+    CHECK(rig_concern(knocked, nullptr).empty());
+    RigSolve unsolved;
+    unsolved.note = "too little depth";
+    CHECK_THAT(rig_concern(unsolved, &ok), Catch::Matchers::Contains("not solved: too little depth"));
 }
 
 TEST_CASE("The casing plane is refused where there is too little depth", "[pipeline][rig][bad-input]") {

@@ -89,6 +89,7 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
         return std::make_pair(std::move(images), std::chrono::duration<double, std::milli>(Clock::now() - t0).count());
     };
     size_t stored = 0, skipped = 0;
+    pipeline::RigSolve last_rig; // the previous scan's, for the rig gate
     std::future<std::pair<std::vector<storage::FrameImages>, double>> next;
     auto first_todo = [&](size_t from) {
         while (from < infos.size() && db.has_scan(infos[from].scan_id))
@@ -108,7 +109,9 @@ int run_replay(const Config& base, const ReplayOptions& opt) {
             next = std::async(std::launch::async, load, after);
         const storage::ScanInfo& info = infos[k];
         const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
-        ProcessedScan p = process_scan(info, frames, camera, region, config, load_ms, &tracker);
+        ProcessedScan p = process_scan(info, frames, camera, region, config, load_ms, &tracker, &last_rig);
+        if (!p.geometry_concern.empty())
+            spdlog::warn("scan {}: the mosaic's geometry is suspect: {}", info.scan_id, p.geometry_concern);
         const size_t caps = store_processed_scan(db, info, p, config, export_root);
         ++stored;
         char line[200];

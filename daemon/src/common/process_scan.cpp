@@ -2,6 +2,7 @@
 
 #include "capwatch/daemon/common/convert.h"
 #include "capwatch/daemon/common/sim_scan.h"
+#include "capwatch/daemon/common/stitch_report.h"
 #include "capwatch/pipeline/overlay.h"
 
 #include <chrono>
@@ -43,11 +44,17 @@ storage::ExportMushroom to_export(const pipeline::CapMeasurement& cap, int id) {
 
 ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipeline::Frame>& frames,
                            const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
-                           const Config& config, double load_ms, pipeline::Tracker* tracker) {
+                           const Config& config, double load_ms, pipeline::Tracker* tracker,
+                           pipeline::RigSolve* last_rig) {
     ProcessedScan out;
     const auto t_stitch = Clock::now();
-    out.mosaic = pipeline::stitch(frames, camera, region, to_pipeline(config.stitch));
+    out.mosaic = pipeline::stitch(frames, camera, region, to_pipeline(config.stitch), last_rig);
     const double stitch_ms = ms_since(t_stitch);
+    if (out.mosaic.method == pipeline::StitchMethod::Orthographic && config.stitch.self_calibrate) {
+        out.geometry_concern = pipeline::rig_concern(out.mosaic.rig, last_rig);
+        if (last_rig && out.mosaic.rig.solved && !out.mosaic.rig.carried)
+            *last_rig = out.mosaic.rig;
+    }
 
     const auto t_segment = Clock::now();
     const pipeline::SegmentConfig segment_config = to_pipeline(config.segment);
@@ -94,6 +101,7 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     e.mosaic = out.mosaic.rgb;
     e.overlay = pipeline::draw_overlay(out.mosaic.rgb, out.segmentation.labels, drawn_ids);
     e.timing_ms = {{"load", load_ms}, {"stitch", stitch_ms}, {"segment", segment_ms}, {"track", track_ms}};
+    e.stitch_report = stitch_report(out.mosaic, scan.scan_id, config.stitch.method).dump(2) + "\n";
     for (const auto& w : out.mosaic.warnings)
         e.warnings.push_back("stitch: " + w);
     for (const auto& w : out.segmentation.warnings)

@@ -73,6 +73,10 @@ size_t store_processed_scan(storage::GrowthDb& db, const storage::ScanInfo& info
     storage::ScanRecord rec =
         record_of(info, info.frames.empty() ? info.started_at : info.frames.back().captured_at, config);
     rec.clock_synced = clock_synced;
+    if (p.mosaic.method == pipeline::StitchMethod::Orthographic && config.stitch.self_calibrate) {
+        rec.geometry = p.geometry_concern.empty() ? "ok" : "suspect";
+        rec.geometry_note = p.geometry_concern;
+    }
     std::vector<std::string> reasons;
     if (!capture_reason.empty())
         reasons.push_back(capture_reason);

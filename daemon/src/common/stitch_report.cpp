@@ -26,9 +26,13 @@ nlohmann::ordered_json rig_json(const pipeline::RigSolve& rig) {
         j["note"] = rig.note;
         return j;
     }
+    j["carried"] = rig.carried;
+    if (rig.carried)
+        j["note"] = rig.note;
     j["roll_deg"] = rig.roll_deg;
     j["pitch_deg"] = rig.pitch_deg;
     j["casing_distance_mm"] = rig.casing_distance_mm;
+    j["height_mm"] = rig.height_mm;
     j["depth_scale"] = rig.depth_scale;
     j["rail_scale"] = rig.rail_scale;
     j["drift_mm_per_m"] = rig.drift_mm_per_m;

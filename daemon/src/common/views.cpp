@@ -94,6 +94,8 @@ Json scan_json(const storage::ScanRow& s) {
             {"reason", s.reason},
             {"frames", s.frames},
             {"mushrooms", s.mushrooms},
+            {"geometry", s.geometry.empty() ? Json() : Json(s.geometry)},
+            {"geometry_note", s.geometry_note},
             {"timing_ms", nlohmann::json::parse(s.timing_json, nullptr, false)}};
 }
 

@@ -520,7 +520,9 @@ void ScanDaemon::process(const Config& config, storage::ScanInfo info, CaptureOu
     sum.failed_stage = "processing";
     const std::vector<pipeline::Frame> frames = to_pipeline_frames(info, std::move(images));
     const ProcessedScan p = process_scan(info, frames, to_pipeline(ci.camera), to_pipeline(ci.bed), config, 0.0,
-                                         &m_tracker);
+                                         &m_tracker, &m_last_rig);
+    if (!p.geometry_concern.empty())
+        spdlog::warn("scan {}: the mosaic's geometry is suspect: {}", info.scan_id, p.geometry_concern);
     const storage::ScanExport& e = p.exported;
     sum.stitch_ms = e.timing("stitch");
     sum.segment_ms = e.timing("segment");

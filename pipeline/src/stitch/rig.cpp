@@ -5,6 +5,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <string>
 #include <vector>
 
 namespace capwatch::pipeline {
@@ -37,11 +39,14 @@ CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band
         out.note = "too little depth to find the casing (" + std::to_string(samples.size()) + " samples)";
         return out;
     }
-    // Start from the commonest depth within 10 % of the reported height
-    // (1 mm bins, summed over 9: the casing's relief and clumps spread it):
-    // the casing covers more of a bed than caps, whose tops spread over
-    // 60 mm, or rims. (The floor beside the bins is flat, so its peak is
-    // sharp: it lies 300 mm down, outside the range.)
+    // Start from the farthest strong peak of depth within 10 % of the
+    // reported height (1 mm bins, summed over 9: the casing's relief and
+    // clumps spread it): the casing is the lowest surface of the bed, but
+    // not always the commonest. A dense flush of opened caps has flat tops
+    // at one height over more of the bed than the casing shows between
+    // them (measured: a peak 24 mm up, and the plane put there). Rims stand
+    // above the casing; the floor beside the bins lies 300 mm below it,
+    // outside the range.
     const double m_lo = 0.9 * cam.height_mm;
     const int bins = static_cast<int>(std::ceil(0.2 * cam.height_mm)) + 1;
     std::vector<double> hist(static_cast<size_t>(bins), 0.0);
@@ -50,15 +55,22 @@ CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band
         if (b >= 0 && b < bins)
             hist[static_cast<size_t>(b)] += 1.0;
     }
-    int peak = 0;
-    double best = -1.0;
+    std::vector<double> smooth(static_cast<size_t>(bins), 0.0);
+    double strongest = 0.0;
     for (int b = 0; b < bins; ++b) {
-        double sum = 0.0;
         for (int k = std::max(0, b - 4); k <= std::min(bins - 1, b + 4); ++k)
-            sum += hist[static_cast<size_t>(k)];
-        if (sum > best) {
-            best = sum;
+            smooth[static_cast<size_t>(b)] += hist[static_cast<size_t>(k)];
+        strongest = std::max(strongest, smooth[static_cast<size_t>(b)]);
+    }
+    // The farthest local maximum at least a third as strong as the strongest.
+    int peak = 0;
+    for (int b = bins - 1; b >= 0; --b) {
+        const double here = smooth[static_cast<size_t>(b)];
+        const bool local_max = (b == 0 || here >= smooth[static_cast<size_t>(b - 1)]) &&
+                               (b + 1 == bins || here >= smooth[static_cast<size_t>(b + 1)]);
+        if (local_max && here >= strongest / 3.0 && here > 0.0) {
             peak = b;
+            break;
         }
     }
     cv::Vec3d c(0.0, 0.0, 1.0 / (m_lo + peak + 0.5));
@@ -139,6 +151,45 @@ LineSolve solve_positions_on_line(std::span<const double> reported, std::span<co
     out.slope = x(n);
     const cv::Mat1d cov = a.inv(cv::DECOMP_CHOLESKY);
     out.slope_sd = std::sqrt(std::max(0.0, cov(n, n)));
+    return out;
+}
+
+std::string rig_concern(const RigSolve& rig, const RigSolve* previous, const RigGate& gate) {
+    if (!rig.solved)
+        return "rig not solved: " + rig.note;
+    char buf[160];
+    std::string out = rig.carried ? rig.note : "";
+    auto add = [&](const char* text) { out += (out.empty() ? "" : "; ") + std::string(text); };
+    if (rig.plane_rms_mm > gate.max_plane_rms_mm) {
+        std::snprintf(buf, sizeof buf, "casing %.2f mm about its plane (bound %.2f)", rig.plane_rms_mm,
+                      gate.max_plane_rms_mm);
+        add(buf);
+    }
+    if (rig.step_rms_mm > gate.max_step_rms_mm) {
+        std::snprintf(buf, sizeof buf, "matched steps %.2f mm about the positions (bound %.2f)", rig.step_rms_mm,
+                      gate.max_step_rms_mm);
+        add(buf);
+    }
+    if (previous && previous->solved && !rig.carried) {
+        const double tilt = std::max(std::abs(rig.roll_deg - previous->roll_deg), std::abs(rig.pitch_deg - previous->pitch_deg));
+        if (tilt > gate.max_tilt_change_deg) {
+            std::snprintf(buf, sizeof buf, "tilt moved %.2f deg since the last scan (bound %.2f)", tilt,
+                          gate.max_tilt_change_deg);
+            add(buf);
+        }
+        const double scale = std::abs(rig.depth_scale - previous->depth_scale);
+        if (scale > gate.max_depth_scale_change) {
+            std::snprintf(buf, sizeof buf, "depth scale moved %.4f since the last scan (bound %.4f)", scale,
+                          gate.max_depth_scale_change);
+            add(buf);
+        }
+        const double drift = std::abs(rig.drift_mm_per_m - previous->drift_mm_per_m);
+        if (drift > gate.max_drift_change_mm_per_m) {
+            std::snprintf(buf, sizeof buf, "drift moved %.1f mm/m since the last scan (bound %.1f)", drift,
+                          gate.max_drift_change_mm_per_m);
+            add(buf);
+        }
+    }
     return out;
 }
 

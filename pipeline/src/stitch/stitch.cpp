@@ -276,7 +276,7 @@ void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& ste
 } // namespace
 
 Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
-              const StitchConfig& config) {
+              const StitchConfig& config, const RigSolve* previous) {
     if (frames.empty())
         throw std::invalid_argument("stitch: no frames");
     if (frames.size() > 255)
@@ -329,15 +329,38 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         else if (std::abs(roll) > kMaxTiltDeg || std::abs(pitch) > kMaxTiltDeg || std::abs(plane_log_scale) > kMaxLogScale)
             rig.note = "the casing plane is implausible (roll " + std::to_string(roll) + " deg, pitch " +
                        std::to_string(pitch) + " deg, " + std::to_string(plane.distance_mm) + " mm away)";
-        if (rig.note.empty()) {
+        // The rig barely changes between scans: a plane that disagrees with
+        // the previous scan's solve is more likely misread (a bed gone
+        // strange, the depth failing) than a rig that moved. Its rig is
+        // carried, and the gate says so.
+        const RigGate gate;
+        double roll_used = roll, pitch_used = pitch, distance_used = plane.distance_mm;
+        if (previous && previous->solved && previous->casing_distance_mm > 0.0) {
+            std::string why = rig.note;
+            if (why.empty() && (std::abs(roll - previous->roll_deg) > gate.max_tilt_change_deg ||
+                                std::abs(pitch - previous->pitch_deg) > gate.max_tilt_change_deg ||
+                                std::abs(plane.distance_mm / previous->casing_distance_mm - 1.0) > gate.max_depth_scale_change))
+                why = "the casing plane (roll " + std::to_string(roll) + " deg, pitch " + std::to_string(pitch) +
+                      " deg, " + std::to_string(plane.distance_mm) + " mm away) disagrees with the previous scan's";
+            if (!why.empty()) {
+                rig.carried = true;
+                rig.note = why + "; the previous scan's rig is carried";
+                roll_used = previous->roll_deg;
+                pitch_used = previous->pitch_deg;
+                distance_used = previous->casing_distance_mm;
+                plane_log_scale = std::log(distance_used / camera.height_mm);
+                warnings.push_back("rig solve: " + rig.note);
+            }
+        }
+        if (rig.note.empty() || rig.carried) {
             rig.solved = true;
-            rig.roll_deg = roll;
-            rig.pitch_deg = pitch;
-            rig.casing_distance_mm = plane.distance_mm;
+            rig.roll_deg = roll_used;
+            rig.pitch_deg = pitch_used;
+            rig.casing_distance_mm = distance_used;
             rig.height_mm = camera.height_mm;
             rig.plane_rms_mm = plane.rms_mm;
             rig.plane_samples = plane.samples;
-            cam.tilt = rig_tilt(roll, pitch);
+            cam.tilt = rig_tilt(roll_used, pitch_used);
             cam.depth_scale = std::exp(plane_log_scale);
         } else {
             warnings.push_back("rig solve: " + rig.note + "; the rig is taken as reported");

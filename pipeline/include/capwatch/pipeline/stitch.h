@@ -89,6 +89,7 @@ struct StitchConfig {
 // from the frames; the solve takes all of it as drift.
 struct RigSolve {
     bool solved = false;            // false: the rig as reported (turned off, or too little casing)
+    bool carried = false;           // the casing plane was off: the previous scan's tilt and scale
     double roll_deg = 0.0;          // about the rail's axis
     double pitch_deg = 0.0;         // about the cross-bed axis
     double casing_distance_mm = 0.0;// optical centre to the casing plane, as the depth reads it
@@ -100,8 +101,24 @@ struct RigSolve {
     int plane_samples = 0;
     double step_rms_mm = 0.0;       // matched steps about the solved positions (RMS of x and y)
     int pairs_used = 0;
-    std::string note;               // why it was not solved
+    std::string note;               // why it was not solved, or carried
 };
+
+// Bounds on a scan's rig solve. The rig barely changes between scans, so
+// a solve far from the previous scan's, or one with large residuals, says
+// that the geometry of this mosaic is not to be trusted (a knocked camera,
+// a bed the plane fit misread, matches that slipped).
+struct RigGate {
+    double max_plane_rms_mm = 2.5;       // the casing about its plane (casing relief ~1.4 mm)
+    double max_step_rms_mm = 0.3;        // matched steps about the positions (measured 0.02-0.04)
+    double max_tilt_change_deg = 0.15;   // roll or pitch against the previous scan's (~2 mm at the casing)
+    double max_depth_scale_change = 0.002;
+    double max_drift_change_mm_per_m = 2.0;
+};
+
+// Empty when this scan's solve is within the gate (and near `previous`,
+// when given and solved); otherwise what is out of bounds, for people.
+std::string rig_concern(const RigSolve& rig, const RigSolve* previous, const RigGate& gate = {});
 
 struct PairOffset {
     cv::Point2d offset_px;     // displacement of frame i+1 from frame i, px at the casing plane
@@ -124,8 +141,11 @@ struct Mosaic {
 };
 
 // Stitches one scan's frames (in rail order) and crops to `region`.
+// `previous`: the last scan's rig solve; where this scan's casing plane is
+// implausible or outside the gate against it, its tilt and scale are used
+// (RigSolve::carried).
 Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
-              const StitchConfig& config);
+              const StitchConfig& config, const RigSolve* previous = nullptr);
 
 // Depth image of a mosaic (Z = height_mm of the camera - surface height) in
 // the camera's depth units, 0 where unknown: the contract's mosaic.depth.png.

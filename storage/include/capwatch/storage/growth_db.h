@@ -50,7 +50,7 @@ public:
     using std::runtime_error::runtime_error;
 };
 
-inline constexpr int kGrowthDbVersion = 7;
+inline constexpr int kGrowthDbVersion = 8;
 
 struct ScanRecord {
     std::string scan_id;          // as in the capture set
@@ -67,6 +67,10 @@ struct ScanRecord {
     // Whether the system clock was synchronised (NTP) when the scan began;
     // empty when the daemon could not tell.
     std::optional<bool> clock_synced;
+    // Whether the mosaic's geometry passed the stitcher's rig gate ("ok",
+    // "suspect"; empty: not judged, as for a failed scan), and why not.
+    std::string geometry;
+    std::string geometry_note;
 };
 
 struct ObservationRecord {
@@ -120,6 +124,7 @@ struct ScanRow {
     std::string scan_id, started_at, finished_at, status, reason;
     int frames = 0, mushrooms = 0;
     std::string timing_json;
+    std::string geometry, geometry_note; // ScanRecord's
 };
 
 // Time that was not scanned, and why: one slot (ended_at empty), or a span

@@ -5,6 +5,7 @@
 //     <export>/<scan_id>/scan.json    format capwatch-scan/1
 //     <export>/<scan_id>/mosaic.png   the stitched RGB mosaic, same size
 //     <export>/<scan_id>/overlay.jpg  outlines and ids, for people
+//     <export>/<scan_id>/stitch.json  beyond the contract: pair matches, the rig solve
 //
 // The writer builds the scan folder under a hidden name and renames it into
 // place (replacing an older export of the same scan), so a reader never sees
@@ -54,6 +55,7 @@ struct ScanExport {
     cv::Mat labels;   // CV_16UC1
     cv::Mat mosaic;   // CV_8UC3, same size
     cv::Mat overlay;  // CV_8UC3, same size
+    std::string stitch_report; // beyond the contract: stitch.json (how the frames were put together), when set
 
     // timing_ms by name: 0 when absent; set() adds or replaces.
     double timing(const std::string& name) const;

@@ -9,6 +9,7 @@
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/scan_export.h"
 
+#include <string>
 #include <vector>
 
 namespace capwatch::app {
@@ -18,13 +19,17 @@ struct ProcessedScan {
     pipeline::Segmentation segmentation;
     pipeline::TrackUpdate track;    // empty without a tracker
     storage::ScanExport exported;   // labels hold the tracker's ids (1..N in segmentation order without one)
+    std::string geometry_concern;   // the rig gate's (pipeline::rig_concern): empty when the geometry is sound
 };
 
 // `load_ms`: how long reading the frames took, reported apart. With a
 // `tracker`, caps get its ids and the export lists what it saw picked.
+// `last_rig`, when given, is the previous scan's rig solve, judged against
+// (pipeline::rig_concern) and replaced by this scan's when it solved.
 ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipeline::Frame>& frames,
                            const pipeline::PinholeCamera& camera, const pipeline::BedRegion& region,
-                           const Config& config, double load_ms, pipeline::Tracker* tracker = nullptr);
+                           const Config& config, double load_ms, pipeline::Tracker* tracker = nullptr,
+                           pipeline::RigSolve* last_rig = nullptr);
 
 // Decodes a scan's frames, `threads` at a time (<= 0: all cores).
 std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,

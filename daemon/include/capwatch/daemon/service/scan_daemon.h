@@ -14,6 +14,7 @@
 #include "capwatch/daemon/mqtt/publisher.h"
 #include "capwatch/daemon/service/notify.h"
 #include "capwatch/daemon/service/ordered_worker.h"
+#include "capwatch/pipeline/stitch.h"
 #include "capwatch/pipeline/track.h"
 #include "capwatch/storage/capture_set.h"
 #include "capwatch/storage/growth_db.h"
@@ -165,6 +166,7 @@ private:
     double m_last_started_s = -1e18;       // the scan loop's: the latest stored (or queued) scan start
     bool m_clock_behind = false;           // the scan loop's: inside a spell of clock_shift_s
     std::optional<bool> m_clock_synced;    // the scan loop's: as the last scan found it
+    pipeline::RigSolve m_last_rig;         // the processing worker's: the last solved rig, for the gate
     double m_alive_marked_s = 0;           // steady clock, the scan loop's
     OrderedWorker m_worker;      // last: stops (running what is queued) before the rest goes
 };

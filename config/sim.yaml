@@ -66,6 +66,8 @@ segment:
   min_dynamic_mm: 2.2      # a height peak this far above its saddle is a cap of its own
   split_min_dynamic_mm: 0.5  # ... or this far, where the previous scan saw two caps (tracking)
   reclaim_grow_mm: 2.0     # a cap the previous scan saw, found again where it stood, may grow this much
+  max_unmeasured_share: 0.5  # an instance with more of its cells unmeasured (no depth, or filled
+                             #   in from neighbours) stands on missing depth: not a cap
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls
   min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap

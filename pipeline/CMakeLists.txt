@@ -7,6 +7,7 @@ add_library(capwatch_pipeline STATIC
   src/stitch/rig.cpp
   src/segment/segment.cpp
   src/segment/labels.cpp
+  src/segment/unmeasured.cpp
   src/segment/paper.cpp
   src/segment/flood.cpp
   src/segment/temporal.cpp

@@ -64,7 +64,7 @@ capwatch_add_test(test_daemon
           daemon/test_mqtt_messages.cpp
   LIBS capwatch_app)
 capwatch_add_test(test_integration
-  SOURCES integration/test_stitch_accuracy.cpp integration/test_rig_variation.cpp integration/test_segment_accuracy.cpp
+  SOURCES integration/test_stitch_accuracy.cpp integration/test_rig_variation.cpp integration/test_missing_depth.cpp integration/test_segment_accuracy.cpp
           integration/test_tracking_accuracy.cpp integration/test_cli.cpp
           integration/test_daemon.cpp integration/test_http_api.cpp integration/test_crash.cpp
           integration/test_disk_full.cpp integration/test_clock.cpp integration/test_power_cut.cpp

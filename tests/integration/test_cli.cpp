@@ -101,6 +101,26 @@ TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
     const Result bad = run_cli(base + "--cluster-share 2 --out '" + (dir / "bad").string() + "'", log);
     CHECK(bad.exit_code != 0);
     CHECK_FALSE(fs::exists(dir / "bad"));
+    // The rig's knobs reach the frames: the stitcher's rig solve finds the
+    // tilt. (On the ZED's full resolution: the small camera's depth is 4x
+    // noisier, too noisy for the casing plane; see pipeline/README.md.)
+    const Result tilted = run_cli("simulate --scans 1 --start-h 30 --roll-deg 1.0 --pitch-deg -0.5 --out '" +
+                                      (dir / "tilted").string() + "'",
+                                  log);
+    REQUIRE(tilted.exit_code == 0);
+    const Result st = run_cli("stitch '" + (dir / "tilted" / "scans" / "000001").string() + "' --out '" +
+                                  (dir / "tilted-mosaic").string() + "'",
+                              log);
+    REQUIRE(st.exit_code == 0);
+    std::ifstream in(dir / "tilted-mosaic" / "stitch.json");
+    const auto rig = nlohmann::json::parse(in)["rig"];
+    INFO(rig.dump());
+    CHECK(rig["solved"] == true);
+    CHECK(rig["roll_deg"].get<double>() == Approx(1.0).margin(0.15));
+    CHECK(rig["pitch_deg"].get<double>() == Approx(-0.5).margin(0.15));
+    const Result too_far = run_cli(base + "--roll-deg 5 --out '" + (dir / "too-far").string() + "'", log);
+    CHECK(too_far.exit_code != 0);
+    CHECK_FALSE(fs::exists(dir / "too-far"));
 }
 
 TEST_CASE("capwatch stitch writes the mosaic, its depth and stitch.json", "[cli]") {
@@ -129,6 +149,15 @@ TEST_CASE("capwatch stitch writes the mosaic, its depth and stitch.json", "[cli]
         CHECK(p.contains("score"));
         CHECK(p.contains("fell_back"));
     }
+    // The rig as reported: the solve finds it so (within what this small
+    // camera's 4x noisier depth allows), with its residuals.
+    const auto& rig = j["rig"];
+    INFO(rig.dump());
+    CHECK(rig["solved"] == true);
+    CHECK(std::abs(rig["roll_deg"].get<double>()) < 0.3);
+    CHECK(std::abs(rig["pitch_deg"].get<double>()) < 0.3);
+    CHECK(rig["casing_distance_mm"].get<double>() == Approx(749.0).margin(3.0));
+    CHECK(rig["residuals"]["plane_samples"].get<int>() > 1000);
     // Mosaic depth is Z in depth units: casing ~749 mm, caps nearer.
     CHECK(depth.at<uint16_t>(depth.rows / 2, 10) > 7000);
     CHECK_FALSE(fs::exists(s.out / ".staging"));
@@ -298,6 +327,14 @@ TEST_CASE("capwatch replay fills the growth database once, and mushrooms, histor
     REQUIRE(sj.size() == 2);
     CHECK(sj[1]["scan_id"] == "000002");
     CHECK(sj[1]["timing_ms"]["segment"].get<double>() > 0);
+    // Each scan's geometry passed the rig gate, and its export says how it was stitched.
+    for (const auto& scan : sj) {
+        INFO(scan.dump());
+        CHECK(scan["geometry"] == "ok");
+        CHECK(scan["geometry_note"] == "");
+    }
+    std::ifstream stitch_json(s.out / "000002" / "stitch.json");
+    CHECK(nlohmann::json::parse(stitch_json)["rig"]["solved"] == true);
 
     const Result list = run_cli("mushrooms --json" + where, s.log);
     REQUIRE(list.exit_code == 0);

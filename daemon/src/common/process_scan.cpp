@@ -66,6 +66,8 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
                                     out.mosaic.raster, segment_config);
         pipeline::reclaim_previous(out.segmentation, tracker->previous_labels(), out.mosaic.raster, segment_config);
     }
+    // Last, so that nothing the temporal stages added stands on missing depth either.
+    pipeline::drop_unmeasured(out.segmentation, out.mosaic.height_mm, out.mosaic.filled, segment_config);
     const double segment_ms = ms_since(t_segment);
 
     const auto t_track = Clock::now();

@@ -4,6 +4,7 @@
 #include "internal.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <string>
@@ -14,9 +15,9 @@ namespace capwatch::pipeline {
 CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band, const PinholeCamera& cam,
                              const StitchConfig& cfg) {
     CasingPlane out;
-    // A sparse grid of samples is plenty for three unknowns: 8 px apart,
-    // ~8,000 a frame.
-    constexpr int kStridePx = 8;
+    // A sparse grid of samples is plenty for three unknowns: 8 px apart on
+    // the ZED's 1280 px (~8,000 a frame), closer on smaller frames.
+    const int kStridePx = std::clamp(cam.width / 160, 2, 8);
     struct Sample {
         cv::Vec3d f; // ((u - cx)/fx, (v - cy)/fy, 1)
         double z;    // reported depth, mm
@@ -50,9 +51,11 @@ CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band
     const double m_lo = 0.9 * cam.height_mm;
     const int bins = static_cast<int>(std::ceil(0.2 * cam.height_mm)) + 1;
     std::vector<double> hist(static_cast<size_t>(bins), 0.0);
+    // (From the middle of the view only: a tilt spreads the casing's depth
+    // across the frame, 12 mm at 1 deg, but hardly within 0.1 of the axis.)
     for (const Sample& s : samples) {
         const int b = static_cast<int>(s.z - m_lo);
-        if (b >= 0 && b < bins)
+        if (b >= 0 && b < bins && std::abs(s.f[0]) < 0.1 && std::abs(s.f[1]) < 0.1)
             hist[static_cast<size_t>(b)] += 1.0;
     }
     std::vector<double> smooth(static_cast<size_t>(bins), 0.0);
@@ -74,17 +77,28 @@ CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band
         }
     }
     cv::Vec3d c(0.0, 0.0, 1.0 / (m_lo + peak + 0.5));
-    // Least squares on the inliers, with the band narrowing: 10 mm holds a
-    // 1 deg tilt across the view before the first fit; 3 mm keeps the
-    // casing's relief and drops caps (a rim stands at least 3 mm up).
+    // Least squares on the inliers, with the band narrowing on the near
+    // side only: everything nearer than the casing (caps, rims) is one-sided,
+    // and a first plane pulled up by young caps must not lose the casing
+    // beyond it. 12 mm holds a 1 deg tilt across the view before the first
+    // fit; 3 mm keeps the casing's relief and drops caps (a rim stands at
+    // least 3 mm up). The depth noise must be well inside 3 mm (the ZED's
+    // ~1.3 mm at 1280 px): at a quarter of the resolution (5 mm) the
+    // trimmed fit holds on to its first tilt (measured: 1 deg read as 0.45).
     size_t inliers = 0;
-    for (const double tol_mm : {10.0, 6.0, 4.0, 3.0, 3.0}) {
+    constexpr std::array<double, 8> kNearMm{12.0, 10.0, 8.0, 6.0, 4.0, 3.0, 3.0, 3.0};
+    for (size_t pass = 0; pass < kNearMm.size(); ++pass) {
+        const double tol_mm = kNearMm[pass];
+        // One-sided at first; the last passes are even (a one-sided band
+        // would keep the far side of a tilt and drop the near one).
+        const double far_mm = pass < 4 ? std::max(tol_mm, 6.0) : tol_mm;
         cv::Matx33d a = cv::Matx33d::zeros();
         cv::Vec3d b(0, 0, 0);
         inliers = 0;
         for (const Sample& s : samples) {
             const double q = c.dot(s.f);
-            if (!(q > 0.0) || std::abs(s.z - 1.0 / q) > tol_mm)
+            const double r = q > 0.0 ? s.z - 1.0 / q : -1e9; // > 0: farther than the plane
+            if (r < -tol_mm || r > far_mm)
                 continue;
             a += s.f * s.f.t();
             b += s.f * (1.0 / s.z);
@@ -101,7 +115,7 @@ CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band
     for (const Sample& s : samples) {
         const double q = c.dot(s.f);
         const double r = q > 0.0 ? s.z - 1.0 / q : 1e9;
-        if (std::abs(r) <= 3.0)
+        if (std::abs(r) <= kNearMm.back())
             sq += r * r;
     }
     out.ok = true;

@@ -49,6 +49,9 @@ struct SegmentConfig {
     double casing_band_mm = 25.0;        // background within this of the casing plane fits the plane;
                                          //   farther is floor or rim, not casing
     double speck_area_mm2 = 12.0;        // overlap resolution: fragments under this are dropped
+    double max_unmeasured_share = 0.5;   // drop_unmeasured(): an instance more of whose cells than this
+                                         //   have no measured height (unknown, or filled from neighbours)
+                                         //   is not a cap: holes in the depth make edges of their own
 
     // --- RD-GuideNet (the paper's values converted at its 0.925 px/mm) ---
     double peak_window_mm = 5.4;         // Gaussian-weighted 5x5 px window ...
@@ -123,6 +126,7 @@ struct Segmentation {
     int rejected = 0;                   // instances rejected (structure, not dome-shaped, specks)
     int split_by_previous = 0;          // instances split by split_by_previous()
     int reclaimed = 0;                  // instances added by reclaim_previous()
+    int unmeasured = 0;                 // instances removed by drop_unmeasured()
     cv::Mat1f height;                   // watershed: height above the casing the caps were measured on ...
     cv::Mat1f flood_height;             //   ... and the surface the flood ran on (for split_by_previous)
     cv::Mat1b foreground;               //   ... and its foreground (for reclaim_previous), 255 = cap pixel
@@ -256,6 +260,14 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
 // `foreground`); run it after split_by_previous().
 int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Raster& raster,
                      const SegmentConfig& config);
+
+// Missing depth never makes a cap: removes every instance more than
+// `max_unmeasured_share` of whose cells have no measured height (`height_mm`
+// NaN, or `filled` non-zero: the stitcher filled them from neighbours), and
+// numbers the rest 1..N again in their order. A real bed's cloud misses
+// 40-60 % of its depth in ragged holes; their rims and the pieces of caps
+// beside them otherwise become instances. Returns the number removed.
+int drop_unmeasured(Segmentation& seg, const cv::Mat& height_mm, const cv::Mat& filled, const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

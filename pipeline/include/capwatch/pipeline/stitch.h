@@ -113,7 +113,7 @@ struct RigGate {
     double max_step_rms_mm = 0.3;        // matched steps about the positions (measured 0.02-0.04)
     double max_tilt_change_deg = 0.15;   // roll or pitch against the previous scan's (~2 mm at the casing)
     double max_depth_scale_change = 0.002;
-    double max_drift_change_mm_per_m = 2.0;
+    double max_drift_change_mm_per_m = 3.0; // one scan's drift is noisy: 0.2-2.0 mm/m on tuning seeds 102, 105
 };
 
 // Empty when this scan's solve is within the gate (and near `previous`,

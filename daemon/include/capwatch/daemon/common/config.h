@@ -106,6 +106,7 @@ struct SegmentSettings {
     double min_dynamic_mm = 2.2;
     double split_min_dynamic_mm = 0.5;
     double reclaim_grow_mm = 2.0;
+    double max_unmeasured_share = 0.5;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

@@ -118,6 +118,20 @@ TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
     CHECK(rig["solved"] == true);
     CHECK(rig["roll_deg"].get<double>() == Approx(1.0).margin(0.15));
     CHECK(rig["pitch_deg"].get<double>() == Approx(-0.5).margin(0.15));
+    // Depth from the ZED backend's stereo matcher on a rendered pair: the
+    // casing reads at the camera's height.
+    const Result stereo = run_cli(base + "--depth stereo --out '" + (dir / "stereo").string() + "'", log);
+    REQUIRE(stereo.exit_code == 0);
+    const cv::Mat sd = cv::imread((dir / "stereo" / "scans" / "000001" / "08.depth.png").string(), cv::IMREAD_UNCHANGED);
+    REQUIRE(sd.type() == CV_16UC1);
+    std::vector<uint16_t> known;
+    for (int r = 0; r < sd.rows; ++r)
+        for (int c = sd.cols / 4; c < 3 * sd.cols / 4; ++c)
+            if (sd.at<uint16_t>(r, c))
+                known.push_back(sd.at<uint16_t>(r, c));
+    CHECK(known.size() > static_cast<size_t>(sd.rows * sd.cols / 4));
+    std::nth_element(known.begin(), known.begin() + static_cast<long>(known.size() * 3 / 4), known.end());
+    CHECK(known[known.size() * 3 / 4] * 0.1 == Approx(749.0).margin(15.0)); // the casing: the farther quarter
     const Result too_far = run_cli(base + "--roll-deg 5 --out '" + (dir / "too-far").string() + "'", log);
     CHECK(too_far.exit_code != 0);
     CHECK_FALSE(fs::exists(dir / "too-far"));

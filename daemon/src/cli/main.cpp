@@ -54,6 +54,8 @@ int main(int argc, char** argv) {
     simulate->add_flag("--no-picking", sim.no_picking, "nobody picks: caps grow to full size");
     simulate->add_option("--cap-height-scale", sim.cap_height_scale, "cap tops and stems times this")
         ->check(CLI::Range(0.5, 2.0));
+    simulate->add_option("--depth", sim.depth, "synthetic, or stereo: the ZED backend's matcher on rendered pairs")
+        ->check(CLI::IsMember({"synthetic", "stereo"}));
     // The camera as its calibration reports it; written to capture.yaml.
     simulate->add_option("--fx", sim.fx, "reported focal length across, px")->check(CLI::Range(100.0, 5000.0));
     simulate->add_option("--fy", sim.fy, "reported focal length along, px")->check(CLI::Range(100.0, 5000.0));

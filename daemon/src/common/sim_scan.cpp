@@ -45,7 +45,20 @@ void parallel_for(int count, int threads, const std::function<void(int)>& job) {
 
 ScanSimulator::ScanSimulator(const Config& config, const sim::BedScenario& scenario)
     : m_config(config), m_model(std::make_unique<sim::BedModel>(scenario)),
-      m_renderer(std::make_unique<sim::BedRenderer>(*m_model, to_sim(config.camera))) {}
+      m_renderer(std::make_unique<sim::BedRenderer>(*m_model, to_sim(config.camera))) {
+    if (config.simulator.depth == "stereo") {
+        // The factory calibration of a perfect pair: the rendered eyes are
+        // already rectified.
+        const CameraConfig& c = config.camera;
+        drivers::ZedCalibration cal;
+        cal.left = {c.fx, c.fy, c.cx, c.cy};
+        cal.right = cal.left;
+        cal.baseline_mm = c.baseline_mm;
+        drivers::StereoOptions options;
+        options.casing_distance_mm = c.height_mm;
+        m_stereo = std::make_shared<const drivers::StereoDepth>(cal, cv::Size(c.width, c.height), options);
+    }
+}
 
 SimulatedScan ScanSimulator::scan(int scan_index, double time_h, int threads) const {
     SimulatedScan s;
@@ -62,6 +75,24 @@ SimulatedScan ScanSimulator::scan(int scan_index, double time_h, int threads) co
         const uint64_t seed = sim::mix64(m_model->scenario().seed,
                                          sim::mix64(static_cast<uint64_t>(scan_index), static_cast<uint64_t>(i)));
         f.image = m_renderer->render(scene, f.true_position_mm, seed);
+        if (m_stereo) {
+            const sim::RenderedFrame right = m_renderer->render(
+                scene, {f.true_position_mm.x + m_renderer->camera().baseline_mm, f.true_position_mm.y}, ~seed);
+            cv::Mat sbs;
+            cv::hconcat(f.image.rgb, right.rgb, sbs);
+            const drivers::StereoDepth::Result r = m_stereo->compute(sbs);
+            // The rig's depth error, as the synthetic depth has it.
+            const sim::BedScenario::Rig& rig = m_model->scenario().rig;
+            const double gain = 1.0 + rig.depth_scale_error, unit = m_config.camera.depth_unit_mm;
+            f.image.depth = cv::Mat(r.depth_mm.size(), CV_16UC1, cv::Scalar(0));
+            for (int v = 0; v < r.depth_mm.rows; ++v) {
+                const float* z = r.depth_mm.ptr<float>(v);
+                auto* out = f.image.depth.ptr<uint16_t>(v);
+                for (int u = 0; u < r.depth_mm.cols; ++u)
+                    if (std::isfinite(z[u]))
+                        out[u] = cv::saturate_cast<uint16_t>(std::lround((gain * z[u] + rig.depth_offset_mm) / unit));
+            }
+        }
     });
     return s;
 }

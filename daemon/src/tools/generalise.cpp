@@ -50,6 +50,8 @@ std::vector<GeneraliseVariant> generalise_variants() {
                     o.cluster_size = 6.0;
                     o.cap_height_scale = 0.8;
                 }),
+        variant("stereo-depth", "depth from the ZED backend's matcher on rendered pairs", 9015,
+                [](SimulateOptions& o) { o.depth = "stereo"; }),
         variant("everything", "all of it at once, milder; height 1 mm off", 9014,
                 [](SimulateOptions& o) {
                     o.cx = 645.0;

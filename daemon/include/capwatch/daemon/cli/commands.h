@@ -27,6 +27,7 @@ struct SimulateOptions {
     std::optional<double> depth_noise_scale;  // 1 = ~1.3 mm at 0.75 m
     std::optional<double> dark_frame_share;   // frames that come out black
     std::optional<double> cap_height_scale;   // cap tops and stems times this
+    std::optional<std::string> depth;         // synthetic | stereo
     bool no_picking = false;
     bool quiet = false;                       // no line per scan (the bench's suites)
     // The camera as its calibration reports it (over camera.* in the config).

@@ -127,6 +127,7 @@ struct SimRigConfig {
 struct SimulatorConfig {
     std::string scenario = "default";
     double cap_height_scale = 1.0;      // cap tops and stems times this
+    std::string depth = "synthetic";    // synthetic | stereo (the ZED backend's matcher on rendered pairs)
     SimRigConfig rig;
     long long seed = 1;
     double start_h = 26.0;

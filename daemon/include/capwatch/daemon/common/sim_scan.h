@@ -2,8 +2,14 @@
 // One scan of the simulated rig: the rail stops where the config says, the
 // camera renders the bed from where the carriage really is (the rail's
 // imperfection included), and the ground truth of that instant.
+//
+// Depth is the renderer's stereo-like model (simulator.depth: synthetic),
+// or the ZED backend's own stereo path (stereo): the right eye is rendered
+// one baseline along bed x and drivers::StereoDepth matches the pair, as
+// capwatchd does with a real ZED.
 
 #include "capwatch/daemon/common/config.h"
+#include "capwatch/drivers/zed_camera.h"
 #include "capwatch/sim/bed_model.h"
 #include "capwatch/sim/renderer.h"
 #include "capwatch/storage/capture_set.h"
@@ -44,6 +50,7 @@ private:
     Config m_config;
     std::unique_ptr<sim::BedModel> m_model;
     std::unique_ptr<sim::BedRenderer> m_renderer;
+    std::shared_ptr<const drivers::StereoDepth> m_stereo; // simulator.depth: stereo
 };
 
 // Runs `count` jobs on up to `threads` threads (<= 0: hardware concurrency).

@@ -18,7 +18,7 @@ struct GeneraliseVariant {
     SimulateOptions options; // seed, scenario, camera, rig and bed knobs
 };
 
-// The fixed list (seeds 9001-9014).
+// The fixed list (seeds 9001-9015).
 std::vector<GeneraliseVariant> generalise_variants();
 
 struct GeneraliseOptions {

@@ -56,6 +56,7 @@ stitch:
   solve_rail_scale: false  # follow the matched steps' scale along the rail: they read 0.1-0.2 %
                            #   long on the simulator (cause not found), more than a calibrated rail is off
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
+  drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 
 segment:
   method: watershed        # watershed | rd-guidenet (the paper's)

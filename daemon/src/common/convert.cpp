@@ -37,6 +37,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.rail_scale_sigma = s.rail_scale_sigma;
     c.solve_rail_scale = s.solve_rail_scale;
     c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
+    c.drift_carry_sigma_mm_per_m = s.drift_carry_sigma_mm_per_m;
     return c;
 }
 

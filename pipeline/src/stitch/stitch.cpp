@@ -349,7 +349,6 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
                 pitch_used = previous->pitch_deg;
                 distance_used = previous->casing_distance_mm;
                 plane_log_scale = std::log(distance_used / camera.height_mm);
-                warnings.push_back("rig solve: " + rig.note);
             }
         }
         if (rig.note.empty() || rig.carried) {
@@ -362,9 +361,9 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             rig.plane_samples = plane.samples;
             cam.tilt = rig_tilt(roll_used, pitch_used);
             cam.depth_scale = std::exp(plane_log_scale);
-        } else {
-            warnings.push_back("rig solve: " + rig.note + "; the rig is taken as reported");
         }
+        // (Not a warning: a scan's warnings make it partial, and this is the
+        // geometry's state, which rig_concern() reports and the database keeps.)
     }
 
     std::vector<HeightSpan> spans(n, HeightSpan{config.min_height_mm, config.max_height_mm});
@@ -411,8 +410,12 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         // Across the bed the positions lie on the drift's line, along it on
         // the rail's scale: both are free, so a steady drift or a rail that
         // is long is followed, not pulled back to the reported positions.
-        const LineSolve sx = solve_positions_on_line(rep_y, step_x, use, config.rail_sigma_mm, config.match_sigma_mm,
-                                                     0.0, config.drift_sigma_mm_per_m / 1000.0);
+        // The drift is carried: the previous scan's solve is this one's prior.
+        const bool carry = previous && previous->solved;
+        const LineSolve sx = solve_positions_on_line(
+            rep_y, step_x, use, config.rail_sigma_mm, config.match_sigma_mm,
+            carry ? previous->drift_mm_per_m / 1000.0 : 0.0,
+            (carry ? config.drift_carry_sigma_mm_per_m : config.drift_sigma_mm_per_m) / 1000.0);
         xs = sx.position_mm;
         rig.drift_mm_per_m = sx.slope * 1000.0;
         if (config.solve_rail_scale) {

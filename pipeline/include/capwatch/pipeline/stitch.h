@@ -80,6 +80,8 @@ struct StitchConfig {
                                          //   found), more than a calibrated rail is off; the stops stay
                                          //   anchored on the reported positions, as without the solve
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
+    double drift_carry_sigma_mm_per_m = 0.5; // ... given the previous scan's: one scan's estimate
+                                         //   scatters by ~1.2 mm/m (tuning seed 106), the drift not
 };
 
 // What the rig solve found. Scale has three references that can each be off

@@ -95,6 +95,7 @@ struct StitchSettings {
     double height_sigma_mm = 1.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
     bool solve_rail_scale = false;
     double drift_sigma_mm_per_m = 10.0;
+    double drift_carry_sigma_mm_per_m = 0.5;
 };
 
 struct SegmentSettings {

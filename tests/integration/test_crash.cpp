@@ -95,6 +95,7 @@ TEST_CASE("capwatchd killed at 51 crash points and 10 random moments: after each
     for (int k = 0; k < 10; ++k) {
         const int ms = delay_ms(rng);
         const std::set<std::string> before = stored_ids(state);
+        const long long runs_before = query_int(state / "growth.db", "SELECT count(*) FROM runs");
         Run run;
         run.started_s = wall_now();
         // More scans than the delay allows: the kill lands mid-run, not in a clean stop.
@@ -103,6 +104,9 @@ TEST_CASE("capwatchd killed at 51 crash points and 10 random moments: after each
         ::kill(d.pid, SIGKILL);
         const int rc = d.wait(std::chrono::seconds(30));
         run.ended_s = wall_now();
+        // On a busy machine even 1.5 s may end a start before its run row
+        // is committed: the database says whether it was.
+        run.recorded = query_int(state / "growth.db", "SELECT count(*) FROM runs") > runs_before;
         runs.push_back(run);
         INFO("killed after " << ms << " ms\n" << read_file(dir / "log.txt"));
         REQUIRE(rc == 128 + SIGKILL);

@@ -81,17 +81,10 @@ SimulatedScan ScanSimulator::scan(int scan_index, double time_h, int threads) co
             cv::Mat sbs;
             cv::hconcat(f.image.rgb, right.rgb, sbs);
             const drivers::StereoDepth::Result r = m_stereo->compute(sbs);
-            // The rig's depth error, as the synthetic depth has it.
+            // The rig's depth error, as the synthetic depth has it (NaN stays NaN).
             const sim::BedScenario::Rig& rig = m_model->scenario().rig;
-            const double gain = 1.0 + rig.depth_scale_error, unit = m_config.camera.depth_unit_mm;
-            f.image.depth = cv::Mat(r.depth_mm.size(), CV_16UC1, cv::Scalar(0));
-            for (int v = 0; v < r.depth_mm.rows; ++v) {
-                const float* z = r.depth_mm.ptr<float>(v);
-                auto* out = f.image.depth.ptr<uint16_t>(v);
-                for (int u = 0; u < r.depth_mm.cols; ++u)
-                    if (std::isfinite(z[u]))
-                        out[u] = cv::saturate_cast<uint16_t>(std::lround((gain * z[u] + rig.depth_offset_mm) / unit));
-            }
+            const cv::Mat1f reported = r.depth_mm * (1.0 + rig.depth_scale_error) + rig.depth_offset_mm;
+            f.image.depth = drivers::depth_image(reported, m_config.camera.depth_unit_mm);
         }
     });
     return s;

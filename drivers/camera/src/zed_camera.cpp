@@ -147,6 +147,17 @@ StereoDepth::StereoDepth(const ZedCalibration& c, cv::Size eye, const StereoOpti
     m_specular_fill_px = static_cast<int>(std::lround(options.specular_fill_radius_mm * m_fx / options.casing_distance_mm));
 }
 
+cv::Mat depth_image(const cv::Mat1f& depth_mm, double unit_mm) {
+    cv::Mat depth(depth_mm.size(), CV_16UC1, cv::Scalar(0));
+    for (int y = 0; y < depth_mm.rows; ++y)
+        for (int x = 0; x < depth_mm.cols; ++x) {
+            const float z = depth_mm(y, x);
+            if (std::isfinite(z) && z > 0 && z / unit_mm < 65535.0)
+                depth.at<uint16_t>(y, x) = static_cast<uint16_t>(std::lround(z / unit_mm));
+        }
+    return depth;
+}
+
 StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
     const cv::Mat left_raw = sbs(cv::Rect(0, 0, m_eye.width, m_eye.height));
     const cv::Mat right_raw = sbs(cv::Rect(m_eye.width, 0, m_eye.width, m_eye.height));
@@ -348,13 +359,7 @@ FramePtr ZedCamera::grab(double /*rail_mm*/, std::chrono::milliseconds timeout) 
             auto f = std::make_shared<CameraFrame>();
             f->bgr = r.left_bgr;
             f->depth_unit_mm = m_opt.depth_unit_mm;
-            f->depth = cv::Mat(r.depth_mm.size(), CV_16UC1, cv::Scalar(0));
-            for (int y = 0; y < r.depth_mm.rows; ++y)
-                for (int x = 0; x < r.depth_mm.cols; ++x) {
-                    const float z = r.depth_mm(y, x);
-                    if (std::isfinite(z) && z > 0 && z / m_opt.depth_unit_mm < 65535.0)
-                        f->depth.at<uint16_t>(y, x) = static_cast<uint16_t>(std::lround(z / m_opt.depth_unit_mm));
-                }
+            f->depth = depth_image(r.depth_mm, m_opt.depth_unit_mm);
             f->fx = m_stereo->fx();
             f->fy = m_stereo->fy();
             f->cx = m_stereo->cx();

@@ -61,7 +61,7 @@ HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const Pinhole
     }
     if (farthest == 0)
         return {cfg.min_height_mm, cfg.max_height_mm};
-    if (cam.looks_straight_down() && cam.depth_scale == 1.0)
+    if (cam.as_reported())
         return {cam.height_mm - farthest * unit, cam.height_mm - nearest * unit};
     // A tilted rig: a depth is a height that depends on the pixel (the
     // ray's nadir share is linear in u and v: extremes at the corners).
@@ -118,7 +118,7 @@ void for_each_trusted_sample(const Frame& frame, const cv::Mat1b* gray, bool edg
     const float wall_y = static_cast<float>(cfg.wall_footprint * unit * inv_fy);
     // A tilted rig or a depth scale (the rig solve's): the bed offset and
     // nadir depth of a sample are d * (col_ray[u] + row_ray), R^T (x, y, 1).
-    const bool straight = cam.looks_straight_down() && cam.depth_scale == 1.0;
+    const bool straight = cam.as_reported();
     thread_local std::vector<cv::Vec3f> col_ray;
     const double ray_unit = unit / cam.depth_scale;
     if (!straight) {

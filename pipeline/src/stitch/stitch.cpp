@@ -85,7 +85,7 @@ Mosaic compose_orthographic(std::span<const Frame> frames, const std::vector<cv:
     for (int c = 0; c < R.width; ++c)
         col_x[static_cast<size_t>(c)] = R.x_of(c);
     std::vector<float> row_dy(n); // fy * (bed y of the row - frame's y), for the row being coloured
-    const bool straight = cam.looks_straight_down() && cam.depth_scale == 1.0;
+    const bool straight = cam.as_reported();
     const float depth_scale = static_cast<float>(cam.depth_scale);
     double row_y = 0.0; // bed y of the row being coloured (tilted rigs)
     auto sample = [&](size_t fi, int c, float h, bool check, cv::Vec3b& out) {

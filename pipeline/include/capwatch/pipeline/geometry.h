@@ -37,7 +37,8 @@ struct PinholeCamera {
     // Bed millimetres per image pixel at the casing plane.
     double mm_per_px_x() const { return height_mm / fx; }
     double mm_per_px_y() const { return height_mm / fy; }
-    bool looks_straight_down() const { return tilt == cv::Matx33d::eye(); }
+    // Straight down with true depth: the fast nadir formulas hold.
+    bool as_reported() const { return tilt == cv::Matx33d::eye() && depth_scale == 1.0; }
     // Pixel of the bed point (dx, dy) from the optical centre at height h,
     // and its depth along the optical axis (true mm); false behind the camera.
     bool project(double dx, double dy, double h, double& u, double& v, double& z) const;

@@ -68,6 +68,10 @@ private:
     int m_specular_fill_px = 0;
 };
 
+// A depth image in `unit_mm` (CV_16UC1, 0 = none) of StereoDepth's depth in
+// mm: NaN, non-positive or out-of-range values become 0.
+cv::Mat depth_image(const cv::Mat1f& depth_mm, double unit_mm);
+
 class ZedCamera final : public Camera {
 public:
     explicit ZedCamera(CameraOptions options);

@@ -164,6 +164,12 @@ void BedModel::build_casing() {
                 if ((c - cx) * (c - cx) + (r - cy) * (r - cy) <= rad * rad)
                     m_albedo(r, c) = cv::Vec3f(bright * 0.92f, bright * 0.96f, bright);
     }
+    // Heights are above the casing's mean surface, which is what a camera
+    // height is measured to (the relief and the clumps stand 0.6 mm above
+    // their base on average: with that base as zero, the casing read 0.6 mm
+    // nearer than the reported height, and the rig solve took it for a depth
+    // scale 0.08 % short).
+    m_relief -= cv::mean(m_relief)[0];
 }
 
 void BedModel::build_population() {

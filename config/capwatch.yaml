@@ -72,10 +72,13 @@ bed:
 
 stitch:
   method: orthographic
-  strip_px: 100
+  strip_px: 100            # the paper's (row-append) template strip height, frame px
   search_x_mm: 4.0
   search_y_mm: 6.0
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
+  match_strip_mm: 70.0         # orthographic strips: this long along the rail
+  match_max_height_mm: 8.0     # ... on the casing only: cells this far above or below it, or
+                               #   beside a step this high (caps, rims), are left out
   min_score: 0.5
   mm_per_px: 1.0
   average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
@@ -86,8 +89,8 @@ stitch:
   height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre
   depth_scale_sigma: 0.01
   rail_scale_sigma: 0.005
-  solve_rail_scale: false  # follow the matched steps' scale along the rail: they read 0.1-0.2 %
-                           #   long on the simulator (cause not found), more than a calibrated rail is off
+  solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
+                           #   the reported positions)
   drift_sigma_mm_per_m: 10.0
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

@@ -37,10 +37,13 @@ bed:                       # region of interest, bed mm (rims included)
 
 stitch:
   method: orthographic     # orthographic | row-append (the paper's)
-  strip_px: 100            # template strip height, frame px
+  strip_px: 100            # the paper's (row-append) template strip height, frame px
   search_x_mm: 4.0         # match search half-width across the rail
   search_y_mm: 6.0         # ... and along it
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
+  match_strip_mm: 70.0         # orthographic strips: this long along the rail
+  match_max_height_mm: 8.0     # ... on the casing only: cells this far above or below it, or
+                               #   beside a step this high (caps, rims), are left out
   min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
   mm_per_px: 1.0           # mosaic resolution
   average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
@@ -53,8 +56,8 @@ stitch:
                            #   the rig solve takes its scale mostly from it
   depth_scale_sigma: 0.01  # ... the stereo depth's scale
   rail_scale_sigma: 0.005  # ... the rail's steps/mm
-  solve_rail_scale: false  # follow the matched steps' scale along the rail: they read 0.1-0.2 %
-                           #   long on the simulator (cause not found), more than a calibrated rail is off
+  solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
+                           #   the reported positions)
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

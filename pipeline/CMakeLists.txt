@@ -4,6 +4,7 @@ add_library(capwatch_pipeline STATIC
   src/stitch/stitch.cpp
   src/stitch/grid.cpp
   src/stitch/match.cpp
+  src/stitch/masked_match.cpp
   src/stitch/rig.cpp
   src/segment/segment.cpp
   src/segment/labels.cpp

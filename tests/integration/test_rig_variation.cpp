@@ -5,11 +5,6 @@
 // Seeds 301-309 are the tests' own: not the generalisation suite's held-out
 // seeds, and not the ones the solve was tuned on.
 //
-// Where a bound is not the issue's target it is what the solve reaches,
-// with its cause: matched steps along the rail read 0.1-0.2 % long on every
-// seed tried (cause not found; see pipeline/README.md), so with the rail's
-// scale solved (stitch.solve_rail_scale, off by default) the far stops land
-// 1.5-2 mm along.
 #include "capwatch/daemon/common/config.h"
 #include "capwatch/daemon/common/convert.h"
 #include "capwatch/daemon/common/sim_scan.h"
@@ -103,17 +98,16 @@ TEST_CASE("A drifting carriage: the solve follows it to the far end", "[sim][slo
     CHECK(off.worst_position_error_mm > 2.5);
 }
 
-TEST_CASE("A rail 0.4 % long: with its scale solved the far end follows, within the steps' bias",
-          "[sim][slow][rig]") {
+TEST_CASE("A rail 0.4 % long: with its scale solved the far end follows", "[sim][slow][rig]") {
     app::Config config = rig_config(305);
     config.simulator.rig.rail_scale_error = 0.004;
-    config.stitch.solve_rail_scale = true;
+    REQUIRE(config.stitch.solve_rail_scale); // the default
     const Result on = stitch_rig(config, true);
     REQUIRE(on.rig.solved);
-    CHECK(on.rig.rail_scale == Approx(1.004).margin(0.0025));
-    CHECK(on.worst_position_error_mm < 2.5);
-    // Not solved (the default), the far stop is 3.8 mm short of the truth
-    // (the anchored solve leaves 3 mm of it).
+    CHECK(on.rig.rail_scale == Approx(1.004).margin(0.001));
+    CHECK(on.worst_position_error_mm < 1.0);
+    // Anchored on the reported positions, the far stop is 3.8 mm short of
+    // the truth (the anchored solve leaves 3 mm of it).
     config.stitch.solve_rail_scale = false;
     const Result anchored = stitch_rig(config, true);
     CHECK(anchored.rig.rail_scale == 1.0);
@@ -146,10 +140,54 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     CHECK(std::abs(on.rig.roll_deg) < 0.05);
     CHECK(std::abs(on.rig.pitch_deg) < 0.05);
     CHECK(on.rig.depth_scale == Approx(1.0).margin(0.002));
-    CHECK(on.rig.rail_scale == 1.0); // not solved by default
+    CHECK(on.rig.rail_scale == Approx(1.0).margin(0.001));
     CHECK(std::abs(on.rig.drift_mm_per_m) < 0.7);
     CHECK(on.rig.plane_rms_mm < 2.0);
     CHECK(on.rig.step_rms_mm < 0.1);
     CHECK(on.worst_position_error_mm < 1.0);
 }
 
+
+// The measurement the rail's scale and the drift are solved from: each
+// matched step against the true step. Strips matched on everything in
+// them read the steps 0.1-0.2 % off (a cap's highlight and sides move with
+// the camera, fattened depth lands toward each nadir) and a strip over a
+// rim 0.6-0.8 mm long; matched on the casing they are right to hundredths.
+TEST_CASE("Matched steps are the true steps, to hundredths of a millimetre", "[sim][slow][rig]") {
+    app::Config config = rig_config(308);
+    config.simulator.rig.drift_mm_per_m = 3.0;
+    auto scenario = app::scenario_of(config.simulator);
+    scenario.rail_sigma_mm = 0.0; // every error left is the matcher's
+    const app::ScanSimulator sim(config, scenario);
+    const app::SimulatedScan scan = sim.scan(1, 30.0, 0);
+    const auto info = app::capture_info(config, "");
+    const pipeline::PinholeCamera camera = app::to_pipeline(info.camera);
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    const auto step_errors = [&](const pipeline::StitchConfig& cfg) {
+        const pipeline::Mosaic m = pipeline::stitch(frames, camera, app::to_pipeline(info.bed), cfg);
+        std::vector<cv::Point2d> e;
+        for (size_t i = 0; i + 1 < scan.frames.size(); ++i) {
+            const cv::Point2d truth = scan.frames[i + 1].true_position_mm - scan.frames[i].true_position_mm;
+            const cv::Point2d step(m.pairs[i].offset_px.x * camera.height_mm / camera.fx,
+                                   m.pairs[i].offset_px.y * camera.height_mm / camera.fy);
+            e.push_back(step - truth);
+        }
+        return e;
+    };
+    pipeline::StitchConfig cfg = app::to_pipeline(config.stitch);
+    cfg.self_calibrate = false; // the steps as matched, in the reported rig's millimetres
+    const std::vector<cv::Point2d> e = step_errors(cfg);
+    cv::Point2d mean;
+    double worst = 0;
+    for (const auto& d : e) {
+        mean += d / static_cast<double>(e.size());
+        worst = std::max(worst, cv::norm(d));
+    }
+    INFO("mean step error " << mean << " mm, worst " << worst << " mm over " << e.size() << " steps");
+    // 0.03 mm a 60 mm step: 0.05 %, 0.5 mm over the rail.
+    CHECK(std::abs(mean.y) < 0.03);
+    CHECK(std::abs(mean.x) < 0.03);
+    CHECK(worst < 0.2);
+}

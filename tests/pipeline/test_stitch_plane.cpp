@@ -55,11 +55,12 @@ TEST_CASE("Orthographic stitching measures the rail's real offsets", "[pipeline]
         }
     }
     SECTION("on lines with a free slope (the rig solve)") {
-        // The rig solve lets the drift go free (and the rail's scale, when
-        // asked): the positions follow the steps up to a line across the
-        // bed, whose slope is what the steps say within their error.
+        // The rig solve lets the drift and the rail's scale go free: the
+        // positions follow the steps up to a line across the bed and a
+        // scale along it, which are what the steps say within their error
+        // (this rail's scale is true).
         REQUIRE(m.rig.solved);
-        CHECK(m.rig.rail_scale == 1.0);
+        CHECK(m.rig.rail_scale == Approx(1.0).margin(0.002));
         CHECK(std::abs(m.rig.drift_mm_per_m) < 4.0);
         for (size_t i = 0; i + 1 < 9; ++i) {
             const cv::Point2d solved = m.camera_mm[i + 1] - m.camera_mm[i];

@@ -127,6 +127,8 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.strip_px = y.integer("strip_px", 8, cam.height / 2, s.strip_px);
     s.search_x_mm = y.number("search_x_mm", 0.5, 200.0, s.search_x_mm);
     s.search_y_mm = y.number("search_y_mm", 0.5, 200.0, s.search_y_mm);
+    s.match_strip_mm = y.number("match_strip_mm", 10.0, 300.0, s.match_strip_mm);
+    s.match_max_height_mm = y.number("match_max_height_mm", 1.0, 100.0, s.match_max_height_mm);
     s.match_half_width_mm = y.number("match_half_width_mm", 20.0, 5000.0, s.match_half_width_mm);
     s.min_score = y.number("min_score", -1.0, 1.0, s.min_score);
     s.mm_per_px = y.number("mm_per_px", 0.1, 20.0, s.mm_per_px);

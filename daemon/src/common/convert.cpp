@@ -25,6 +25,8 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.strip_px = s.strip_px;
     c.search_x_mm = s.search_x_mm;
     c.search_y_mm = s.search_y_mm;
+    c.match_strip_mm = s.match_strip_mm;
+    c.match_max_height_mm = s.match_max_height_mm;
     c.match_half_width_mm = s.match_half_width_mm;
     c.min_score = s.min_score;
     c.mm_per_px = s.mm_per_px;

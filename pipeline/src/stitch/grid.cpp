@@ -77,6 +77,35 @@ HeightSpan frame_heights(const Frame& frame, const cv::Rect& band, const Pinhole
             std::min(cfg.max_height_mm, cam.height_mm - nearest * s * nadir_lo)};
 }
 
+GridValues grid_values(const OrthoGrid& grid, const cv::Rect& rect, double max_height_mm) {
+    GridValues out{cv::Mat1f(rect.height, rect.width, 0.0f), cv::Mat1b(rect.height, rect.width, uint8_t{0})};
+    for (int r = 0; r < rect.height; ++r) {
+        const float* vs = grid.value_sum.ptr<float>(rect.y + r) + rect.x;
+        const float* cn = grid.count.ptr<float>(rect.y + r) + rect.x;
+        float* value = out.value.ptr<float>(r);
+        uint8_t* valid = out.valid.ptr<uint8_t>(r);
+        for (int c = 0; c < rect.width; ++c)
+            if (cn[c] > 0) {
+                value[c] = vs[c] / cn[c];
+                valid[c] = 1;
+            }
+    }
+    if (max_height_mm > 0) {
+        const cv::Mat1f height = grid.height(rect);
+        // Highest and lowest height within 2 cells; no sample counts as neither.
+        cv::Mat1f hi = height.clone(), lo = height.clone();
+        hi.setTo(-1e9f, hi != hi);
+        lo.setTo(1e9f, lo != lo);
+        const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5));
+        cv::dilate(hi, hi, kernel);
+        cv::erode(lo, lo, kernel);
+        const auto limit = static_cast<float>(max_height_mm);
+        out.valid.setTo(0, (hi - lo) > limit);
+        out.valid.setTo(0, cv::abs(height) > limit);
+    }
+    return out;
+}
+
 } // namespace detail
 
 namespace {
@@ -224,12 +253,38 @@ void splat(const Frame& frame, const cv::Rect& window, const SplatParams& p, Ort
             const float grf = (dy - gy0) * isy;
             if (!(gcf >= 0.0f && grf >= 0.0f && gcf < static_cast<float>(w) && grf < static_cast<float>(h)))
                 return;
+            const float value = gray_value;
+            if (p.tent) {
+                // Bilinear weights about the cell centres: each sample's
+                // weight is centred on where it landed (see SplatParams::tent).
+                const float tc = gcf - 0.5f, tr = grf - 0.5f;
+                const int c0 = static_cast<int>(std::floor(tc)), r0 = static_cast<int>(std::floor(tr));
+                const float ac = tc - static_cast<float>(c0), ar = tr - static_cast<float>(r0);
+                for (int k = 0; k < 4; ++k) {
+                    const int c = c0 + (k & 1), r = r0 + (k >> 1);
+                    const float weight = ((k & 1) ? ac : 1.0f - ac) * ((k >> 1) ? ar : 1.0f - ar);
+                    if (c < 0 || r < 0 || c >= w || r >= h || weight <= 0.0f)
+                        continue;
+                    const size_t at = static_cast<size_t>(r) * static_cast<size_t>(w) + static_cast<size_t>(c);
+                    float& cell_h = heights[at];
+                    if (std::isnan(cell_h) || sample_h > cell_h + kSameSurfaceMm) {
+                        cell_h = sample_h;
+                        value_sums[at] = weight * value;
+                        counts[at] = weight;
+                    } else if (sample_h > cell_h - kSameSurfaceMm) {
+                        float& n = counts[at];
+                        cell_h = (cell_h * n + weight * sample_h) / (n + weight);
+                        value_sums[at] += weight * value;
+                        n += weight;
+                    }
+                }
+                return;
+            }
             const int gc = static_cast<int>(gcf), gr = static_cast<int>(grf);
             const size_t at = static_cast<size_t>(gr) * static_cast<size_t>(w) + static_cast<size_t>(gc);
 
             float& cell_h = heights[at];
             uint8_t& owner = owners[at];
-            const float value = gray_value;
             // Every sample is a real surface point, so the samples of one
             // surface from all frames average (their depth noise is
             // independent); a higher surface occludes a lower one. The owner
@@ -409,35 +464,6 @@ cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source) {
         }
     }
     return filled;
-}
-
-cv::Mat1b grid_image(const OrthoGrid& grid, const cv::Rect& rect) {
-    double sum = 0;
-    long n = 0;
-    cv::Mat1b img(rect.height, rect.width);
-    cv::Mat1b hole_mask(rect.height, rect.width, uint8_t{0});
-    for (int r = 0; r < grid.raster.height; ++r) {
-        const float* vs = grid.value_sum.ptr<float>(r);
-        const float* cn = grid.count.ptr<float>(r);
-        const bool in_rows = r >= rect.y && r < rect.y + rect.height;
-        uint8_t* out = in_rows ? img.ptr<uint8_t>(r - rect.y) - rect.x : nullptr;
-        uint8_t* hole = in_rows ? hole_mask.ptr<uint8_t>(r - rect.y) - rect.x : nullptr;
-        for (int c = 0; c < grid.raster.width; ++c) {
-            const bool in_rect = in_rows && c >= rect.x && c < rect.x + rect.width;
-            if (cn[c] > 0) {
-                const float mean = vs[c] / cn[c];
-                sum += mean;
-                ++n;
-                if (in_rect)
-                    out[c] = cv::saturate_cast<uint8_t>(mean);
-            } else if (in_rect) {
-                hole[c] = 255;
-            }
-        }
-    }
-    const uint8_t hole = cv::saturate_cast<uint8_t>(n ? static_cast<float>(sum / static_cast<double>(n)) : 0.0f);
-    img.setTo(hole, hole_mask);
-    return img;
 }
 
 } // namespace detail

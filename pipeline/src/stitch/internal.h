@@ -59,6 +59,15 @@ struct SplatParams {
     const std::vector<cv::Point2d>* all_cams = nullptr; // set: track the nadir-nearest owner of each cell
     const cv::Mat1b* gray = nullptr;                    // the frame's gray image: cell values, edge guard
     bool edge_guard = true;                             // drop fattened depth (see for_each_trusted_sample)
+    // Each sample goes to the four cells around it with bilinear weights,
+    // not to the one it lands in. Matching grids need it: with one sample a
+    // cell, taking the cell it lands in moves each sample by up to half a
+    // cell, by an amount set by where the frame's pixel lattice falls on the
+    // grid, which differs between two frames: the correlation peak then
+    // locks to whole cells (measured on a flat, noiseless bed: 60 mm steps
+    // read 55 or 56 cells, never the true 55.5).
+    // No owners are kept.
+    bool tent = false;
 };
 
 // Back-projects the trusted samples of `window` of one frame into `grid`.
@@ -81,11 +90,28 @@ void fill_sampling_gaps(OrthoGrid& grid);
 // height came from (-1 elsewhere): the colour of hidden cells.
 cv::Mat1b fill_holes(cv::Mat1f& height, int reach, cv::Mat1i& source);
 
-// The mean gray value of the cells of `rect` of a matching grid, 8-bit
-// (rounded as convertTo rounds), holes set to the mean of the whole grid
-// so they neither add nor remove correlation. One pass: each cell's mean is
-// divided out once, for the grid's mean and the image alike.
-cv::Mat1b grid_image(const OrthoGrid& grid, const cv::Rect& rect);
+
+// The mean gray value of each cell of `rect` and whether any sample landed in
+// it. With `max_height_mm` > 0, cells higher or lower than that, or within 2
+// cells of a height step larger than that, count as empty too.
+struct GridValues {
+    cv::Mat1f value;
+    cv::Mat1b valid; // 1 where a sample landed
+};
+GridValues grid_values(const OrthoGrid& grid, const cv::Rect& rect, double max_height_mm = 0);
+
+// Normalised cross-correlation of `templ` over `search` counting only the
+// cells valid in both (Padfield, "Masked object registration in the Fourier
+// domain", 2012, in the spatial domain): holes, such as the casing a cap or
+// rim hides from one view and not the other, add nothing and make no edge.
+// Shifts where under `min_overlap` of the template's valid cells overlap
+// valid search cells score -1. Otherwise as match_template.
+MatchResult match_template_masked(const GridValues& search, const GridValues& templ, double min_score,
+                                  double min_overlap = 0.5);
+
+// The peak of a score surface as a MatchResult: refused under `min_score` or
+// on the edge of the surface, else refined to sub-pixel by a parabola.
+MatchResult peak_of(const cv::Mat1f& result, double min_score);
 
 // Matches pair (i, i+1) in the orthographic domain: the bed footprint of
 // frame i's bottom strip, back-projected with its own depth, is found in the

@@ -16,6 +16,13 @@ using namespace detail;
 
 namespace {
 
+// The cells of a matching grid that are casing: no higher or lower than
+// cfg.match_max_height_mm, and not within 2 cells of a step that high (a
+// cap's or a rim's edge).
+GridValues match_cells(const OrthoGrid& grid, const cv::Rect& rect, const StitchConfig& cfg) {
+    return grid_values(grid, rect, cfg.match_max_height_mm);
+}
+
 // Matches `strip` rows of frame `src` in frame `dst` in the orthographic
 // domain and returns the measured c[dst] - c[src] in bed mm. `rows_in_bed`
 // gets how many template rows lie inside the bed region.
@@ -66,10 +73,12 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
     }
     win.y = r0;
     win.height = r1 - r0;
-    // The edge guard protects heights; matching compares gray values, and
-    // both frames carry alike fattening, so it is skipped here (measured:
-    // the offsets do not change; the guard's work halves the match time).
-    splat(src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src, false}, ga);
+    // The edge guard drops fattened depth: casing pixels beside a cap given
+    // the cap's depth land toward each frame's nadir, differently in the two
+    // frames (measured without it, when caps were matched too: steps read
+    // 0.2 % short). Matching on the casing alone drops most of them anyway;
+    // the guard costs ~1 ms a scan.
+    splat(src, win, SplatParams{&cam, &cfg, cam_src, 0, nullptr, &gray_src, true, true}, ga);
     // The longest run of rows at least half filled is the template.
     // (Gaps of the pixel pitch are not filled on matching grids.)
     int best_start = 0, best_len = 0;
@@ -98,30 +107,54 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
     Raster tr = wide;
     tr.y0_mm = wide.y0_mm + best_start * s;
     tr.height = best_len;
-    const cv::Mat1b templ8 = grid_image(ga, cv::Rect(0, best_start, wide.width, best_len));
+    const GridValues templ = match_cells(ga, cv::Rect(0, best_start, wide.width, best_len), cfg);
 
-    const int mx = static_cast<int>(std::ceil(cfg.search_x_mm / s));
-    const int my = static_cast<int>(std::ceil(cfg.search_y_mm / s));
-    Raster sr = tr;
-    sr.x0_mm = tr.x0_mm - mx * s;
-    sr.y0_mm = tr.y0_mm - my * s;
-    sr.width = tr.width + 2 * mx;
-    sr.height = tr.height + 2 * my;
-    OrthoGrid gb(sr);
-    splat(dst,
-          frame_window(cam, cam_dst, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
-                       h_dst.lo_mm, h_dst.hi_mm),
-          SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst, false}, gb);
-    // Sampling gaps stay holes here: holes take the mean gray value, which
-    // adds nothing to the correlation, and filling them costs more than it helps.
-
-    const cv::Mat1b search8 = grid_image(gb, cv::Rect(0, 0, sr.width, sr.height));
-    out.match = match_template(search8, templ8, cfg.min_score);
-    // Template content at grid (0,0) lies at bed (tr.x0, tr.y0) by the source
-    // frame's assumed position and at (sr.x0 + shift*s) by the destination's:
-    // the difference is how far the real step differs from the assumed one.
-    out.step_mm += cv::Point2d(tr.x0_mm - (sr.x0_mm + out.match.shift_px.x * s),
-                               tr.y0_mm - (sr.y0_mm + out.match.shift_px.y * s));
+    // Finds the template in `dst` splatted as if it stood at `assumed`,
+    // searching `cells_x` x `cells_y` cells either side; returns the step
+    // c[dst] - c[src] that the match measures.
+    const auto search_at = [&](cv::Point2d assumed, int cells_x, int cells_y, MatchResult& match) {
+        Raster sr = tr;
+        sr.x0_mm = tr.x0_mm - cells_x * s;
+        sr.y0_mm = tr.y0_mm - cells_y * s;
+        sr.width = tr.width + 2 * cells_x;
+        sr.height = tr.height + 2 * cells_y;
+        OrthoGrid gb(sr);
+        splat(dst,
+              frame_window(cam, assumed, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
+                           h_dst.lo_mm, h_dst.hi_mm),
+              SplatParams{&cam, &cfg, assumed, 1, nullptr, &gray_dst, true, true}, gb);
+        // Only the casing is compared. What stands on it looks different
+        // from two stops: a cap's highlight and its sides move with the
+        // camera, and the casing it or a rim hides differs. Measured on
+        // tuning seeds 101-103 with caps, compared on everything the steps
+        // read 0.1-0.2 % off (by the seed, the sign changing with what the
+        // strip held) and strips crossing a rim 0.6-0.8 mm long; on the
+        // casing alone, 0.002 % with 0.03 mm scatter. Holes (sampling gaps,
+        // what is hidden) are left out of the score, not filled.
+        match = match_template_masked(match_cells(gb, cv::Rect(0, 0, sr.width, sr.height), cfg), templ,
+                                      cfg.min_score);
+        // Template content at grid (0,0) lies at bed (tr.x0, tr.y0) by the
+        // source frame's assumed position and at (sr.x0 + shift*s) by the
+        // destination's: the difference is how far the real step differs
+        // from the assumed one.
+        return (assumed - cam_src) + cv::Point2d(tr.x0_mm - (sr.x0_mm + match.shift_px.x * s),
+                                                 tr.y0_mm - (sr.y0_mm + match.shift_px.y * s));
+    };
+    out.step_mm = search_at(cam_dst, static_cast<int>(std::ceil(cfg.search_x_mm / s)),
+                            static_cast<int>(std::ceil(cfg.search_y_mm / s)), out.match);
+    if (!out.match.ok)
+        return out;
+    // The parabola through the correlation peak reads a shift between
+    // whole cells short, toward the nearer whole cell (measured: a 0.17 cell
+    // drift a step read 11 % short). Splatted again at the step just
+    // measured, the destination sits within a few hundredths of a cell of
+    // the template, where the parabola is true.
+    MatchResult refined;
+    const cv::Point2d step = search_at(cam_src + out.step_mm, 1, 1, refined);
+    if (refined.ok) {
+        out.step_mm = step;
+        out.match = refined;
+    }
     return out;
 }
 
@@ -132,7 +165,8 @@ namespace detail {
 PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h_a, const Frame& b,
                            const cv::Mat1b& gray_b, HeightSpan h_b, cv::Point2d cam_a, cv::Point2d cam_b,
                            const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg) {
-    const int strip = std::clamp(cfg.strip_px, 8, cam.height / 2);
+    const int strip = std::clamp(static_cast<int>(std::lround(cfg.match_strip_mm / cam.mm_per_px_y())), 8,
+                                 cam.height / 2);
     const double mid_strip_v = 0.5 * strip - cam.cy; // strip centre from the optical axis, px (top strip)
     const double bed_middle = 0.5 * (region.y_min_mm + region.y_max_mm);
     const double bottom_y = cam_a.y - mid_strip_v * cam.height_mm / cam.fy;
@@ -147,6 +181,22 @@ PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h
         m.step_mm = -m.step_mm;
         return m;
     };
+    // First the strip halfway between the two stops: both frames see it from
+    // nearly straight above and from mirrored angles, so what parallax does
+    // to it (a cap's side, the casing a cap or rim hides, fattened depth)
+    // is alike in both and cancels. Strips at the frames' edges see it from
+    // 15-25 deg off the axis, differently in each frame (measured on a
+    // noiseless bed, before matching on the casing alone: a strip over the
+    // gap between bins read the step 0.6-1 mm short).
+    {
+        const double mid_v = cam.cy + 0.5 * (cam_b.y - cam_a.y) * cam.fy / cam.height_mm;
+        const int mid_top = std::clamp(static_cast<int>(std::lround(mid_v - 0.5 * strip)), 0, cam.height - strip);
+        int rows = 0;
+        PairMatch middle = match_strip_ortho(a, gray_a, h_a, cam_a, mid_top, strip, b, gray_b, h_b, cam_b, cam,
+                                             region, cfg, rows);
+        if (middle.match.ok && rows * 4 >= strip * 3)
+            return middle;
+    }
     const bool bottom_first = std::abs(bottom_y - bed_middle) <= std::abs(top_y - bed_middle);
     int rows_first = 0, rows_second = 0;
     PairMatch first = bottom_first ? bottom(rows_first) : top(rows_first);
@@ -187,20 +237,10 @@ PairMatch match_pair_frames(const cv::Mat1b& gray_a, const cv::Mat1b& gray_b, cv
 
 } // namespace detail
 
-MatchResult match_template(const cv::Mat& search, const cv::Mat& templ, double min_score) {
+// The peak of a score surface `result` as a MatchResult: refused under
+// `min_score` or on the edge of the search range, else refined to sub-pixel.
+MatchResult detail::peak_of(const cv::Mat1f& result, double min_score) {
     MatchResult out;
-    if (templ.empty() || search.cols < templ.cols || search.rows < templ.rows) {
-        out.reason = "search image smaller than the template";
-        return out;
-    }
-    cv::Scalar mean, stddev;
-    cv::meanStdDev(templ, mean, stddev);
-    if (stddev[0] < 1.0) {
-        out.reason = "template has no texture (dark or blank frame)";
-        return out;
-    }
-    cv::Mat1f result;
-    cv::matchTemplate(search, templ, result, cv::TM_CCOEFF_NORMED);
     double best;
     cv::Point at;
     cv::minMaxLoc(result, nullptr, &best, nullptr, &at);
@@ -228,6 +268,23 @@ MatchResult match_template(const cv::Mat& search, const cv::Mat& templ, double m
         out.shift_px.y += refine(result(at.y - 1, at.x), result(at.y, at.x), result(at.y + 1, at.x));
     out.ok = true;
     return out;
+}
+
+MatchResult match_template(const cv::Mat& search, const cv::Mat& templ, double min_score) {
+    MatchResult out;
+    if (templ.empty() || search.cols < templ.cols || search.rows < templ.rows) {
+        out.reason = "search image smaller than the template";
+        return out;
+    }
+    cv::Scalar mean, stddev;
+    cv::meanStdDev(templ, mean, stddev);
+    if (stddev[0] < 1.0) {
+        out.reason = "template has no texture (dark or blank frame)";
+        return out;
+    }
+    cv::Mat1f result;
+    cv::matchTemplate(search, templ, result, cv::TM_CCOEFF_NORMED);
+    return peak_of(result, min_score);
 }
 
 std::vector<double> solve_positions(std::span<const double> reported, std::span<const double> step,

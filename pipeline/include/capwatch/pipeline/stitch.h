@@ -41,7 +41,7 @@ enum class StitchMethod { Orthographic, RowAppend };
 
 struct StitchConfig {
     StitchMethod method = StitchMethod::Orthographic;
-    int strip_px = 100;            // template strip height in frame pixels (paper: 100)
+    int strip_px = 100;            // row-append (the paper's) template strip height, frame px
     double search_x_mm = 4.0;      // match search half-width across the rail
     double search_y_mm = 6.0;      // ... and along it, around the rail-predicted offset
                                    //   (a GRBL rail errs by tenths of a mm; a lost step
@@ -52,6 +52,11 @@ struct StitchConfig {
     int match_cell_px = 1;         // strips are matched on cells of this many frame pixels. 2 is a
                                    //   quarter of the correlation work but, measured, doubles the
                                    //   offset error (p99 0.47 -> 0.8 px); the splat costs most anyway
+    double match_strip_mm = 70.0;  // orthographic strips are this long along the rail (at the
+                                   //   casing). Measured: 108 mm (100 px) matched no better, a
+                                   //   third slower
+    double match_max_height_mm = 8.0; // strips are matched on the casing: cells higher or lower
+                                   //   than this, or within 2 cells of a step this high, are left out
     double mm_per_px = 1.0;        // mosaic resolution (orthographic method)
     double rail_sigma_mm = 0.3;    // expected error of one reported rail position
     double match_sigma_mm = 0.1;   // expected error of one strip match
@@ -75,10 +80,9 @@ struct StitchConfig {
     double height_sigma_mm = 1.0;        // error of the reported camera height (measured with care)
     double depth_scale_sigma = 0.01;     // scale error of the stereo depth
     double rail_scale_sigma = 0.005;     // error of the rail's steps/mm
-    bool solve_rail_scale = false;       // follow the matched steps' scale along the rail. Off: they read
-                                         //   0.1-0.2 % long on every simulated seed tried (cause not
-                                         //   found), more than a calibrated rail is off; the stops stay
-                                         //   anchored on the reported positions, as without the solve
+    bool solve_rail_scale = true;        // follow the matched steps' scale along the rail. Off: the
+                                         //   stops stay anchored on the reported positions, as without
+                                         //   the solve
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
     double drift_carry_sigma_mm_per_m = 0.5; // ... given the previous scan's: one scan's estimate
                                          //   scatters by ~1.2 mm/m (tuning seed 106), the drift not

@@ -72,16 +72,27 @@ bed:
 
 stitch:
   method: orthographic
-  strip_px: 100
+  strip_px: 100            # the paper's (row-append) template strip height, frame px
   search_x_mm: 4.0
   search_y_mm: 6.0
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
+  match_strip_mm: 70.0         # orthographic strips: this long along the rail
+  match_max_height_mm: 8.0     # ... on the casing only: cells this far above or below it, or
+                               #   beside a step this high (caps, rims), are left out
   min_score: 0.5
   mm_per_px: 1.0
   average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
                            #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3
   match_sigma_mm: 0.1
+  self_calibrate: true     # solve roll, pitch, depth scale, rail scale and drift from each scan
+  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre
+  depth_scale_sigma: 0.01
+  rail_scale_sigma: 0.005
+  solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
+                           #   the reported positions)
+  drift_sigma_mm_per_m: 10.0
+  drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 
 segment:
   method: watershed        # watershed | rd-guidenet (the paper's)
@@ -92,6 +103,8 @@ segment:
   min_dynamic_mm: 2.2      # a height peak this far above its saddle is a cap of its own
   split_min_dynamic_mm: 0.5  # ... or this far, where the previous scan saw two caps (tracking)
   reclaim_grow_mm: 2.0     # a cap the previous scan saw, found again where it stood, may grow this much
+  max_unmeasured_share: 0.5  # an instance with more of its cells unmeasured (no depth, or filled
+                             #   in from neighbours) stands on missing depth: not a cap
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls
   min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap

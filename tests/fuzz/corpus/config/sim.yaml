@@ -37,16 +37,29 @@ bed:                       # region of interest, bed mm (rims included)
 
 stitch:
   method: orthographic     # orthographic | row-append (the paper's)
-  strip_px: 100            # template strip height, frame px
+  strip_px: 100            # the paper's (row-append) template strip height, frame px
   search_x_mm: 4.0         # match search half-width across the rail
   search_y_mm: 6.0         # ... and along it
   match_half_width_mm: 400.0   # strips are matched over this much bed either side of the rail
+  match_strip_mm: 70.0         # orthographic strips: this long along the rail
+  match_max_height_mm: 8.0     # ... on the casing only: cells this far above or below it, or
+                               #   beside a step this high (caps, rims), are left out
   min_score: 0.5           # TM_CCOEFF_NORMED under this: use the rail's offset
   mm_per_px: 1.0           # mosaic resolution
   average_reach_mm: 65.0   # heights average the frames whose centre is this near (noisier
                            #   depth: 90 averages three frames, ~10 % more stitch time)
   rail_sigma_mm: 0.3       # expected error of a reported rail position
   match_sigma_mm: 0.1      # expected error of one strip match
+  self_calibrate: true     # solve the rig: roll and pitch from the casing plane, the depth scale,
+                           #   the rail's scale and the carriage's drift from the overlaps
+  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre,
+                           #   the rig solve takes its scale mostly from it
+  depth_scale_sigma: 0.01  # ... the stereo depth's scale
+  rail_scale_sigma: 0.005  # ... the rail's steps/mm
+  solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
+                           #   the reported positions)
+  drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
+  drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 
 segment:
   method: watershed        # watershed | rd-guidenet (the paper's)
@@ -57,6 +70,8 @@ segment:
   min_dynamic_mm: 2.2      # a height peak this far above its saddle is a cap of its own
   split_min_dynamic_mm: 0.5  # ... or this far, where the previous scan saw two caps (tracking)
   reclaim_grow_mm: 2.0     # a cap the previous scan saw, found again where it stood, may grow this much
+  max_unmeasured_share: 0.5  # an instance with more of its cells unmeasured (no depth, or filled
+                             #   in from neighbours) stands on missing depth: not a cap
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls
   min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap
@@ -65,6 +80,19 @@ simulator:
   scenario: default        # default | dense
   seed: 1
   start_h: 26.0            # bed time of the first scan, h after the flush began
+  cap_height_scale: 1.0    # cap tops and stems times this (real beds run 0.8-1.4)
+  depth: synthetic         # synthetic (a stereo-like model) | stereo (the ZED backend's matcher on
+                           #   a rendered left/right pair; ~1 s more a frame)
+  rig:                     # how the simulated rig departs from what it reports (the camera
+                           #   section above and each frame's rail_mm): the stitcher must find these
+    height_error_mm: 0.0   # true optical-centre height minus camera.height_mm
+    roll_deg: 0.0          # about the rail's axis
+    pitch_deg: 0.0         # about the cross-bed axis
+    yaw_deg: 0.0           # about the optical axis
+    drift_mm_per_m: 0.8    # the carriage's drift across the bed per metre of rail
+    rail_scale_error: 0.0  # true travel / reported travel - 1 (steps/mm off)
+    depth_scale_error: 0.0 # reported depth / true depth - 1
+    depth_offset_mm: 0.0   # added to every reported depth
   stall_grab: 0            # fault injection: the n-th grab stalls (0: never) ...
   stall_s: 0.0             #   ... this long; past camera.grab_timeout_s it times out
 

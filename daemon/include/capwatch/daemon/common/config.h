@@ -85,6 +85,7 @@ struct StitchSettings {
     std::string method = "orthographic"; // orthographic | row-append
     int strip_px = 100;
     double search_x_mm = 4.0, search_y_mm = 6.0;
+    double match_strip_mm = 70.0, match_max_height_mm = 8.0;
     double match_half_width_mm = 400.0;
     double min_score = 0.5;
     double mm_per_px = 1.0;
@@ -93,7 +94,7 @@ struct StitchSettings {
     // The rig solve (pipeline::StitchConfig).
     bool self_calibrate = true;
     double height_sigma_mm = 1.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
-    bool solve_rail_scale = false;
+    bool solve_rail_scale = true;
     double drift_sigma_mm_per_m = 10.0;
     double drift_carry_sigma_mm_per_m = 0.5;
 };

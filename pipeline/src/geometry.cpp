@@ -25,12 +25,13 @@ bool PinholeCamera::project(double dx, double dy, double h, double& u, double& v
     return true;
 }
 
-cv::Matx33d rig_tilt(double roll_deg, double pitch_deg) {
+cv::Matx33d rig_tilt(double roll_deg, double pitch_deg, double yaw_deg) {
     constexpr double kRad = 3.14159265358979323846 / 180.0;
-    const double r = roll_deg * kRad, p = pitch_deg * kRad;
+    const double r = roll_deg * kRad, p = pitch_deg * kRad, w = yaw_deg * kRad;
     const cv::Matx33d roll(std::cos(r), 0, -std::sin(r), 0, 1, 0, std::sin(r), 0, std::cos(r));
     const cv::Matx33d pitch(1, 0, 0, 0, std::cos(p), -std::sin(p), 0, std::sin(p), std::cos(p));
-    return pitch * roll;
+    const cv::Matx33d yaw(std::cos(w), -std::sin(w), 0, std::sin(w), std::cos(w), 0, 0, 0, 1);
+    return yaw * pitch * roll;
 }
 
 } // namespace capwatch::pipeline

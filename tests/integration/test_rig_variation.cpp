@@ -98,6 +98,27 @@ TEST_CASE("A drifting carriage: the solve follows it to the far end", "[sim][slo
     CHECK(off.worst_position_error_mm > 2.5);
 }
 
+TEST_CASE("A yawed camera: the solve reads the yaw off the rims and the mosaic is not turned",
+          "[sim][slow][rig]") {
+    app::Config config = rig_config(309);
+    config.simulator.rig.yaw_deg = 0.5;
+    config.simulator.rig.drift_mm_per_m = 2.0;
+    const Result on = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    CHECK(on.rig.yaw_deg == Approx(0.5).margin(0.03));
+    CHECK(on.rig.rim_lines >= 8);
+    // The drift is told apart from the yaw: 0.5 deg alone would read as 8.7 mm/m.
+    CHECK(on.rig.drift_mm_per_m == Approx(2.0).margin(1.5));
+    CHECK(on.worst_position_error_mm < 1.2);
+    CHECK(on.median_cap_error_mm < 1.2);
+    // Without the yaw the stops run off on the drift's line, and the bed is
+    // turned 0.5 deg: the far caps are 4-8 mm out.
+    config.stitch.solve_yaw = false;
+    const Result off = stitch_rig(config, true);
+    CHECK(off.rig.yaw_deg == 0.0);
+    CHECK(off.worst_position_error_mm > 4.0);
+}
+
 TEST_CASE("A rail 0.4 % long: with its scale solved the far end follows", "[sim][slow][rig]") {
     app::Config config = rig_config(305);
     config.simulator.rig.rail_scale_error = 0.004;

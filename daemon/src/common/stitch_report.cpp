@@ -27,10 +27,12 @@ nlohmann::ordered_json rig_json(const pipeline::RigSolve& rig) {
         return j;
     }
     j["carried"] = rig.carried;
-    if (rig.carried)
+    if (!rig.note.empty())
         j["note"] = rig.note;
     j["roll_deg"] = rig.roll_deg;
     j["pitch_deg"] = rig.pitch_deg;
+    j["yaw_deg"] = rig.yaw_deg;
+    j["rim_lines"] = rig.rim_lines;
     j["casing_distance_mm"] = rig.casing_distance_mm;
     j["height_mm"] = rig.height_mm;
     j["depth_scale"] = rig.depth_scale;

@@ -352,14 +352,43 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             }
         }
         if (rig.note.empty() || rig.carried) {
+            // The yaw, from the rims, with the roll and pitch taken out.
+            double yaw = previous && previous->solved ? previous->yaw_deg : 0.0;
+            const bool plane_carried = rig.carried;
+            if (config.solve_yaw) {
+                PinholeCamera untwisted = cam;
+                untwisted.tilt = rig_tilt(roll_used, pitch_used);
+                untwisted.depth_scale = std::exp(plane_log_scale);
+                const YawFit fit = fit_yaw_from_rims(frames, untwisted, distance_used);
+                if (!fit.ok) {
+                    rig.note += std::string(rig.note.empty() ? "" : "; ") + fit.note +
+                                (previous && previous->solved ? ": the previous scan's yaw is carried" : "");
+                } else if (previous && previous->solved && previous->rim_lines > 0 &&
+                           std::abs(fit.yaw_deg - previous->yaw_deg) > gate.max_yaw_change_deg) {
+                    rig.note += std::string(rig.note.empty() ? "" : "; ") + "the rims' yaw (" +
+                                std::to_string(fit.yaw_deg) + " deg) disagrees with the previous scan's; it is carried";
+                    rig.carried = true;
+                } else {
+                    yaw = fit.yaw_deg;
+                    rig.rim_lines = fit.lines_used;
+                }
+                // The plane's normal was read as if there were no yaw: a
+                // yawed camera sees the roll and pitch turned by it.
+                if (!plane_carried) {
+                    const cv::Vec3d up = rig_tilt(0.0, 0.0, yaw).t() * plane.normal;
+                    roll_used = std::asin(std::clamp(-up[0], -1.0, 1.0)) * kDeg;
+                    pitch_used = std::atan2(-up[1], up[2]) * kDeg;
+                }
+            }
             rig.solved = true;
+            rig.yaw_deg = yaw;
             rig.roll_deg = roll_used;
             rig.pitch_deg = pitch_used;
             rig.casing_distance_mm = distance_used;
             rig.height_mm = camera.height_mm;
             rig.plane_rms_mm = plane.rms_mm;
             rig.plane_samples = plane.samples;
-            cam.tilt = rig_tilt(roll_used, pitch_used);
+            cam.tilt = rig_tilt(roll_used, pitch_used, yaw);
             cam.depth_scale = std::exp(plane_log_scale);
         }
         // (Not a warning: a scan's warnings make it partial, and this is the

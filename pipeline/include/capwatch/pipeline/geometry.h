@@ -45,8 +45,8 @@ struct PinholeCamera {
 };
 
 // The tilt of a rig rolled about the rail's axis (bed y), then pitched about
-// bed x, in degrees (camera from nadir; the rig solve assumes no yaw).
-cv::Matx33d rig_tilt(double roll_deg, double pitch_deg);
+// bed x, then yawed about its optical axis, in degrees (camera from nadir).
+cv::Matx33d rig_tilt(double roll_deg, double pitch_deg, double yaw_deg = 0.0);
 
 // Maps raster pixels to bed coordinates: pixel (u, v) covers
 // x = x0_mm + (u + 0.5) * mm_per_px_x, y = y0_mm + (v + 0.5) * mm_per_px_y.

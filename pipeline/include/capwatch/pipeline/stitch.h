@@ -83,6 +83,8 @@ struct StitchConfig {
     bool solve_rail_scale = true;        // follow the matched steps' scale along the rail. Off: the
                                          //   stops stay anchored on the reported positions, as without
                                          //   the solve
+    bool solve_yaw = true;               // the camera's yaw from the bins' long rims (off, or no rims
+                                         //   in view: the last scan's yaw, else none)
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
     double drift_carry_sigma_mm_per_m = 0.5; // ... given the previous scan's: one scan's estimate
                                          //   scatters by ~1.2 mm/m (tuning seed 106), the drift not
@@ -98,6 +100,8 @@ struct RigSolve {
     bool carried = false;           // the casing plane was off: the previous scan's tilt and scale
     double roll_deg = 0.0;          // about the rail's axis
     double pitch_deg = 0.0;         // about the cross-bed axis
+    double yaw_deg = 0.0;           // about the optical axis, from the bins' rims (fit_yaw_from_rims)
+    int rim_lines = 0;              // rim lines the yaw came from (0: carried from the last scan, or none)
     double casing_distance_mm = 0.0;// optical centre to the casing plane, as the depth reads it
     double height_mm = 0.0;         // ... in true mm: the camera's height, solved
     double depth_scale = 1.0;       // reported depth / true depth
@@ -118,6 +122,7 @@ struct RigGate {
     double max_plane_rms_mm = 2.5;       // the casing about its plane (casing relief ~1.4 mm)
     double max_step_rms_mm = 0.3;        // matched steps about the positions (measured 0.02-0.04)
     double max_tilt_change_deg = 0.15;   // roll or pitch against the previous scan's (~2 mm at the casing)
+    double max_yaw_change_deg = 0.1;     // ... the yaw (~1.7 mm at the far end of a 1 m rail)
     double max_depth_scale_change = 0.002;
     double max_drift_change_mm_per_m = 3.0; // one scan's drift is noisy: 0.2-2.0 mm/m on tuning seeds 102, 105
 };
@@ -205,6 +210,21 @@ struct CasingPlane {
 };
 CasingPlane fit_casing_plane(std::span<const Frame> frames, const cv::Rect& band, const PinholeCamera& camera,
                              const StitchConfig& config);
+
+// The rig's yaw from the bins' long rims: in each frame, the outer top edge
+// of each side rim (where the floor beside the bin gives way to the rim's
+// top) is a line along the bed, whose slope after `camera.tilt` (roll and
+// pitch, no yaw) is the yaw. `casing_depth_mm` is the casing's reported
+// depth. Not ok with fewer than 4 rim lines that agree.
+struct YawFit {
+    bool ok = false;
+    double yaw_deg = 0.0;
+    double yaw_sd_deg = 0.0;  // standard error, from the lines' scatter about themselves
+    double rms_mm = 0.0;      // mean scatter of a rim's edge about its line
+    int lines_found = 0, lines_used = 0;
+    std::string note;
+};
+YawFit fit_yaw_from_rims(std::span<const Frame> frames, const PinholeCamera& camera, double casing_depth_mm);
 
 // Whether the depth at frame pixel (u, v) is likely foreground fattening:
 // the pixel lies on the near side of a depth step (within `guard_px` of a

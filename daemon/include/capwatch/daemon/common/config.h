@@ -94,7 +94,7 @@ struct StitchSettings {
     // The rig solve (pipeline::StitchConfig).
     bool self_calibrate = true;
     double height_sigma_mm = 1.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
-    bool solve_rail_scale = true;
+    bool solve_rail_scale = true, solve_yaw = true;
     double drift_sigma_mm_per_m = 10.0;
     double drift_carry_sigma_mm_per_m = 0.5;
 };

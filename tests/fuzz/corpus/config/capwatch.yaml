@@ -91,6 +91,8 @@ stitch:
   rail_scale_sigma: 0.005
   solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
                            #   the reported positions)
+  solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
+                           #   view: the last scan's yaw, else none)
   drift_sigma_mm_per_m: 10.0
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

@@ -110,8 +110,13 @@ MatchResult match_template_masked(const GridValues& search, const GridValues& te
                                   double min_overlap = 0.5);
 
 // The peak of a score surface as a MatchResult: refused under `min_score` or
-// on the edge of the surface, else refined to sub-pixel by a parabola.
-MatchResult peak_of(const cv::Mat1f& result, double min_score);
+// on the edge of the surface, else refined to sub-pixel through the peak and
+// its neighbours: by a parabola, or with `gaussian` by a parabola through the
+// scores' logarithms. A parabola reads a shift between whole cells short,
+// toward the nearer whole cell (measured on the casing strips: a 0.17-cell
+// drift a step read 11 % short; the Gaussian 4 %, as much as a second pass
+// splatted at the measured step, at a third of the cost).
+MatchResult peak_of(const cv::Mat1f& result, double min_score, bool gaussian = false);
 
 // Matches pair (i, i+1) in the orthographic domain: the bed footprint of
 // frame i's bottom strip, back-projected with its own depth, is found in the

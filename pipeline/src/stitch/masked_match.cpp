@@ -158,7 +158,7 @@ MatchResult match_template_masked(const GridValues& search, const GridValues& te
         window = cv::Rect(window.x - 2, window.y - 2, window.width + 4, window.height + 4);
         score_window(s, t, window, min_overlap, result);
     }
-    return peak_of(result, min_score);
+    return peak_of(result, min_score, true);
 }
 
 } // namespace capwatch::pipeline::detail

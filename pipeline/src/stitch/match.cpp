@@ -28,7 +28,7 @@ GridValues match_cells(const OrthoGrid& grid, const cv::Rect& rect, const Stitch
 // gets how many template rows lie inside the bed region.
 PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightSpan h_src, cv::Point2d cam_src,
                             int strip_top, int strip_rows, const Frame& dst, const cv::Mat1b& gray_dst,
-                            HeightSpan h_dst, cv::Point2d cam_dst, const PinholeCamera& cam,
+                            HeightSpan h_dst, cv::Point2d cam_dst_reported, const PinholeCamera& cam,
                             const BedRegion& region, const StitchConfig& cfg, int& rows_in_bed) {
     // One grid cell ~ `match_cell_px` frame pixels at the casing: cells
     // average the pixels that land in them (a low-pass; splatting only
@@ -49,6 +49,18 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
                                                             bed_y(strip_top, cfg.min_height_mm)}) - tilt_mm);
     const double y_hi = std::min(region.y_max_mm, std::max({bed_y(strip_end, cfg.max_height_mm),
                                                             bed_y(strip_end, cfg.min_height_mm)}) + tilt_mm);
+    // The destination is splatted as if it stood a whole number of cells
+    // from the source, so that both frames' pixel lattices fall alike on
+    // the grid and are resampled alike. Otherwise the bilinear weights
+    // smooth the two differently, skewed by where each lattice falls, and
+    // the step depended on the grid's origin: on tuning seeds 101-103 the
+    // steps read 0.01 % short as reported and 0.08 % short once a 0.01 deg
+    // tilt moved the origin by a fifth of a cell; aligned, 0.04-0.06 %
+    // short either way. What is left is the peak fit's pull toward whole
+    // cells (a drift of 0.17 cells a step reads 8 % short).
+    const cv::Point2d reported_step = cam_dst_reported - cam_src;
+    const cv::Point2d cam_dst = cam_src + cv::Point2d(std::round(reported_step.x / s) * s,
+                                                      std::round(reported_step.y / s) * s);
     PairMatch out;
     out.step_mm = cam_dst - cam_src;
     rows_in_bed = 0;
@@ -109,52 +121,33 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
     tr.height = best_len;
     const GridValues templ = match_cells(ga, cv::Rect(0, best_start, wide.width, best_len), cfg);
 
-    // Finds the template in `dst` splatted as if it stood at `assumed`,
-    // searching `cells_x` x `cells_y` cells either side; returns the step
-    // c[dst] - c[src] that the match measures.
-    const auto search_at = [&](cv::Point2d assumed, int cells_x, int cells_y, MatchResult& match) {
-        Raster sr = tr;
-        sr.x0_mm = tr.x0_mm - cells_x * s;
-        sr.y0_mm = tr.y0_mm - cells_y * s;
-        sr.width = tr.width + 2 * cells_x;
-        sr.height = tr.height + 2 * cells_y;
-        OrthoGrid gb(sr);
-        splat(dst,
-              frame_window(cam, assumed, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
-                           h_dst.lo_mm, h_dst.hi_mm),
-              SplatParams{&cam, &cfg, assumed, 1, nullptr, &gray_dst, true, true}, gb);
-        // Only the casing is compared. What stands on it looks different
-        // from two stops: a cap's highlight and its sides move with the
-        // camera, and the casing it or a rim hides differs. Measured on
-        // tuning seeds 101-103 with caps, compared on everything the steps
-        // read 0.1-0.2 % off (by the seed, the sign changing with what the
-        // strip held) and strips crossing a rim 0.6-0.8 mm long; on the
-        // casing alone, 0.002 % with 0.03 mm scatter. Holes (sampling gaps,
-        // what is hidden) are left out of the score, not filled.
-        match = match_template_masked(match_cells(gb, cv::Rect(0, 0, sr.width, sr.height), cfg), templ,
+    const int mx = static_cast<int>(std::ceil(cfg.search_x_mm / s));
+    const int my = static_cast<int>(std::ceil(cfg.search_y_mm / s));
+    Raster sr = tr;
+    sr.x0_mm = tr.x0_mm - mx * s;
+    sr.y0_mm = tr.y0_mm - my * s;
+    sr.width = tr.width + 2 * mx;
+    sr.height = tr.height + 2 * my;
+    OrthoGrid gb(sr);
+    splat(dst,
+          frame_window(cam, cam_dst, sr.x0_mm, sr.x0_mm + sr.width * s, sr.y0_mm, sr.y0_mm + sr.height * s,
+                       h_dst.lo_mm, h_dst.hi_mm),
+          SplatParams{&cam, &cfg, cam_dst, 1, nullptr, &gray_dst, true, true}, gb);
+    // Only the casing is compared. What stands on it looks different from
+    // two stops: a cap's highlight and its sides move with the camera, and
+    // the casing it or a rim hides differs. Measured on tuning seeds 101-103
+    // with caps, compared on everything the steps read 0.1-0.2 % off (by the
+    // seed, the sign changing with what the strip held) and strips crossing
+    // a rim 0.6-0.8 mm long; on the casing alone, 0.01 % with 0.03 mm
+    // scatter. Holes (sampling gaps, what is hidden) are left out of the
+    // score, not filled.
+    out.match = match_template_masked(match_cells(gb, cv::Rect(0, 0, sr.width, sr.height), cfg), templ,
                                       cfg.min_score);
-        // Template content at grid (0,0) lies at bed (tr.x0, tr.y0) by the
-        // source frame's assumed position and at (sr.x0 + shift*s) by the
-        // destination's: the difference is how far the real step differs
-        // from the assumed one.
-        return (assumed - cam_src) + cv::Point2d(tr.x0_mm - (sr.x0_mm + match.shift_px.x * s),
-                                                 tr.y0_mm - (sr.y0_mm + match.shift_px.y * s));
-    };
-    out.step_mm = search_at(cam_dst, static_cast<int>(std::ceil(cfg.search_x_mm / s)),
-                            static_cast<int>(std::ceil(cfg.search_y_mm / s)), out.match);
-    if (!out.match.ok)
-        return out;
-    // The parabola through the correlation peak reads a shift between
-    // whole cells short, toward the nearer whole cell (measured: a 0.17 cell
-    // drift a step read 11 % short). Splatted again at the step just
-    // measured, the destination sits within a few hundredths of a cell of
-    // the template, where the parabola is true.
-    MatchResult refined;
-    const cv::Point2d step = search_at(cam_src + out.step_mm, 1, 1, refined);
-    if (refined.ok) {
-        out.step_mm = step;
-        out.match = refined;
-    }
+    // Template content at grid (0,0) lies at bed (tr.x0, tr.y0) by the source
+    // frame's assumed position and at (sr.x0 + shift*s) by the destination's:
+    // the difference is how far the real step differs from the assumed one.
+    out.step_mm += cv::Point2d(tr.x0_mm - (sr.x0_mm + out.match.shift_px.x * s),
+                               tr.y0_mm - (sr.y0_mm + out.match.shift_px.y * s));
     return out;
 }
 
@@ -239,7 +232,7 @@ PairMatch match_pair_frames(const cv::Mat1b& gray_a, const cv::Mat1b& gray_b, cv
 
 // The peak of a score surface `result` as a MatchResult: refused under
 // `min_score` or on the edge of the search range, else refined to sub-pixel.
-MatchResult detail::peak_of(const cv::Mat1f& result, double min_score) {
+MatchResult detail::peak_of(const cv::Mat1f& result, double min_score, bool gaussian) {
     MatchResult out;
     double best;
     cv::Point at;
@@ -258,7 +251,12 @@ MatchResult detail::peak_of(const cv::Mat1f& result, double min_score) {
         return out;
     }
     // Sub-pixel peak: a parabola through the peak and its two neighbours.
-    auto refine = [](float lo, float mid, float hi) {
+    auto refine = [gaussian](float lo, float mid, float hi) {
+        if (gaussian && lo > 0 && mid > 0 && hi > 0) {
+            const float a = std::log(lo), b = std::log(mid), c = std::log(hi);
+            const float d = a - 2 * b + c;
+            return std::abs(d) > 1e-9f ? std::clamp(0.5f * (a - c) / d, -0.5f, 0.5f) : 0.0f;
+        }
         const float denom = lo - 2 * mid + hi;
         return std::abs(denom) > 1e-9f ? std::clamp(0.5f * (lo - hi) / denom, -0.5f, 0.5f) : 0.0f;
     };

@@ -314,6 +314,39 @@ TEST_CASE("capwatch eval refuses exports it cannot score, naming the file", "[cl
     CHECK_THAT(bad.output, Contains("000001/scan.json") && Contains("scan_id: expected a string"));
 }
 
+TEST_CASE("capwatch eval scores the tracks of a tracker that lost nothing", "[cli]") {
+    // Three scans a minute apart, nobody picking: the tracker keeps every
+    // cap and its ids stay 1 to N, as per-scan numbering's would. They
+    // stay on their caps, which is how eval tells them apart (it once took
+    // them for per-scan numbering and scored no tracks).
+    TempDir dir{"cli-still"};
+    const fs::path set = dir / "set", out = dir / "out", log = dir / "log.txt";
+    // (The full camera: on the small test camera's 4 mm pixels some caps
+    // are lost and found again, which numbers them past N anyway.)
+    REQUIRE(run_cli("simulate --out '" + set.string() + "' --scans 3 --seed 9 --start-h 34 --interval-min 1 "
+                    "--no-picking",
+                    log)
+                .exit_code == 0);
+    REQUIRE(run_cli("replay '" + set.string() + "' --db '" + (dir / "growth.db").string() + "' --export '" +
+                        out.string() + "'",
+                    log)
+                .exit_code == 0);
+    for (const char* scan : {"000001", "000002", "000003"}) {
+        std::ifstream in(out / scan / "scan.json");
+        const auto j = nlohmann::json::parse(in);
+        std::vector<int> ids;
+        for (const auto& m : j["mushrooms"])
+            ids.push_back(m["id"].get<int>());
+        std::sort(ids.begin(), ids.end());
+        REQUIRE(!ids.empty());
+        REQUIRE(ids.back() == static_cast<int>(ids.size())); // 1 to N: the case this test is about
+    }
+    const Result tracks = run_cli("eval '" + set.string() + "' '" + out.string() + "'", log);
+    INFO(tracks.output);
+    CHECK(tracks.exit_code == 0);
+    CHECK_THAT(tracks.output, Contains("tracking over 3 scans") && !Contains("tracking: not scored"));
+}
+
 TEST_CASE("capwatch replay fills the growth database once, and mushrooms, history and scans read it", "[cli]") {
     SimulatedSet s;
     const std::string cfg = "--config '" + s.config.string() + "' ";

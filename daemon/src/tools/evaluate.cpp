@@ -315,8 +315,13 @@ EvalSummary evaluate_exports(const std::filesystem::path& capture_set, const std
         throw storage::FormatError(exports.string() + ": holds no scan exports (<scan_id>/scan.json)");
     EvalSummary summary;
     // Over scans of a growing bed some scan's ids are not 1 to N when a
-    // tracker numbered them.
+    // tracker numbered them. A tracker that lost nothing over a stretch
+    // with no picking numbers them 1 to N too; its ids then stay on their
+    // caps from scan to scan, where per-scan numbering (capwatch segment's,
+    // in raster order) moves whenever a cap is added before them.
     bool renumbered_each_scan = true;
+    long same_id_pairs = 0, same_id_still = 0;
+    std::map<int, cv::Point2d> last_position;
     for (const std::string& id : exported) {
         if (!set.has_ground_truth(id))
             throw storage::FormatError((set.scan_dir(id) / "gt").string() + ": no ground truth for exported scan " + id);
@@ -328,9 +333,20 @@ EvalSummary evaluate_exports(const std::filesystem::path& capture_set, const std
         std::sort(ids.begin(), ids.end());
         for (size_t k = 0; k < ids.size(); ++k)
             renumbered_each_scan = renumbered_each_scan && ids[k] == static_cast<int>(k) + 1;
+        std::map<int, cv::Point2d> position;
+        for (const auto& m : prediction.mushrooms) {
+            position[m.id] = {m.x_mm, m.y_mm};
+            const auto before = last_position.find(m.id);
+            if (before != last_position.end()) {
+                ++same_id_pairs;
+                same_id_still += cv::norm(before->second - position[m.id]) < 3.0;
+            }
+        }
+        last_position = std::move(position);
         summary.add(score_scan(truth, prediction, ignore_area_mm2));
     }
-    tracked = !renumbered_each_scan;
+    tracked = !renumbered_each_scan || (same_id_pairs > 0 && same_id_still >= 0.95 * static_cast<double>(same_id_pairs) &&
+                                        exported.size() > 1);
     return summary;
 }
 

@@ -161,7 +161,7 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     CHECK(std::abs(on.rig.roll_deg) < 0.05);
     CHECK(std::abs(on.rig.pitch_deg) < 0.05);
     CHECK(on.rig.depth_scale == Approx(1.0).margin(0.002));
-    CHECK(on.rig.rail_scale == Approx(1.0).margin(0.001));
+    CHECK(on.rig.rail_scale == 1.0); // solved, but within the steps' own bias: the reported rail is kept
     CHECK(std::abs(on.rig.drift_mm_per_m) < 0.7);
     CHECK(on.rig.plane_rms_mm < 2.0);
     CHECK(on.rig.step_rms_mm < 0.1);

@@ -141,6 +141,7 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.rail_scale_sigma = y.number("rail_scale_sigma", 1e-5, 1.0, s.rail_scale_sigma);
     s.solve_rail_scale = y.boolean("solve_rail_scale", s.solve_rail_scale);
     s.solve_yaw = y.boolean("solve_yaw", s.solve_yaw);
+    s.rail_scale_min_error = y.number("rail_scale_min_error", 0.0, 0.05, s.rail_scale_min_error);
     s.drift_sigma_mm_per_m = y.number("drift_sigma_mm_per_m", 0.001, 1000.0, s.drift_sigma_mm_per_m);
     s.drift_carry_sigma_mm_per_m = y.number("drift_carry_sigma_mm_per_m", 0.001, 1000.0, s.drift_carry_sigma_mm_per_m);
     y.reject_unknown_keys();

@@ -39,6 +39,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.rail_scale_sigma = s.rail_scale_sigma;
     c.solve_rail_scale = s.solve_rail_scale;
     c.solve_yaw = s.solve_yaw;
+    c.rail_scale_min_error = s.rail_scale_min_error;
     c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
     c.drift_carry_sigma_mm_per_m = s.drift_carry_sigma_mm_per_m;
     return c;

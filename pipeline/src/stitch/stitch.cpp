@@ -447,14 +447,23 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             (carry ? config.drift_carry_sigma_mm_per_m : config.drift_sigma_mm_per_m) / 1000.0);
         xs = sx.position_mm;
         rig.drift_mm_per_m = sx.slope * 1000.0;
+        bool rail_solved = false;
         if (config.solve_rail_scale) {
             const LineSolve sy = solve_positions_on_line(rep_y, step_y, use, config.rail_sigma_mm,
                                                          config.match_sigma_mm, 1.0, config.rail_scale_sigma);
-            ys = sy.position_mm;
-            rig.rail_scale = sy.slope;
-        } else {
-            ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
+            // A scale this near the reported one is within the matcher's own
+            // bias, and the reported rail is kept; once a rail has been found
+            // off, it is followed from then on (no flipping between the two
+            // from scan to scan near the bound).
+            const bool found_off_before = previous && previous->solved && previous->rail_scale != 1.0;
+            if (found_off_before || std::abs(sy.slope - 1.0) >= config.rail_scale_min_error) {
+                ys = sy.position_mm;
+                rig.rail_scale = sy.slope;
+                rail_solved = true;
+            }
         }
+        if (!rail_solved)
+            ys = solve_positions(rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm);
         double sq = 0.0;
         for (size_t i = 0; i + 1 < n; ++i)
             if (use[i]) {

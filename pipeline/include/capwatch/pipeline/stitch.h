@@ -83,6 +83,9 @@ struct StitchConfig {
     bool solve_rail_scale = true;        // follow the matched steps' scale along the rail. Off: the
                                          //   stops stay anchored on the reported positions, as without
                                          //   the solve
+    double rail_scale_min_error = 0.001; // ... but a scale within this of the reported one is the
+                                         //   matched steps' own bias (0.03-0.06 % short on tuning
+                                         //   seeds 101-103), and the reported rail is kept
     bool solve_yaw = true;               // the camera's yaw from the bins' long rims (off, or no rims
                                          //   in view: the last scan's yaw, else none)
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail

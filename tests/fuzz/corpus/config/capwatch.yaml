@@ -91,6 +91,8 @@ stitch:
   rail_scale_sigma: 0.005
   solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
                            #   the reported positions)
+  rail_scale_min_error: 0.001  # ... but a scale within this of 1 is the matched steps' own bias
+                               #   (0.03-0.06 %): the reported rail is kept
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
   drift_sigma_mm_per_m: 10.0

@@ -68,8 +68,6 @@ nlohmann::ordered_json stitch_report(const pipeline::Mosaic& mosaic, const std::
                                      {"fell_back", p.fell_back}};
         if (p.fell_back)
             pj["reason"] = p.reason;
-        if (p.left_out)
-            pj["left_out"] = true;
         pairs.push_back(pj);
     }
     auto& cams = j["camera_mm"] = nlohmann::ordered_json::array();

@@ -426,39 +426,6 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
                                ": using the rail's offset (" + po.reason + ")");
     }
 
-    // A match far from what the others say about the rail is a false peak
-    // (stereo depth over the gap between bins gave steps 1.8 and 3.6 mm
-    // long, and the rail's scale followed them 0.5 % long): it is left out,
-    // and the rail's prior spans it. A rail stop's own error is tenths of a
-    // millimetre; a step lost on the rail is left out too, and the stops
-    // after it then lean on the reported positions.
-    if (config.method == StitchMethod::Orthographic) {
-        constexpr double kMaxStepDeviationMm = 1.0;
-        std::vector<double> dev_x, dev_y;
-        for (size_t i = 0; i + 1 < n; ++i)
-            if (use[i]) {
-                dev_x.push_back(step_x[i] - (reported[i + 1].x - reported[i].x));
-                dev_y.push_back(step_y[i] - (reported[i + 1].y - reported[i].y));
-            }
-        if (dev_x.size() >= 4) {
-            const auto median = [](std::vector<double> v) {
-                std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
-                return v[v.size() / 2];
-            };
-            const double mx = median(dev_x), my = median(dev_y);
-            for (size_t i = 0; i + 1 < n; ++i) {
-                if (!use[i])
-                    continue;
-                const double ex = step_x[i] - (reported[i + 1].x - reported[i].x) - mx;
-                const double ey = step_y[i] - (reported[i + 1].y - reported[i].y) - my;
-                if (std::max(std::abs(ex), std::abs(ey)) > kMaxStepDeviationMm) {
-                    use[i] = 0;
-                    pairs[i].left_out = true;
-                }
-            }
-        }
-    }
-
     std::vector<double> rep_x(n), rep_y(n);
     for (size_t i = 0; i < n; ++i) {
         rep_x[i] = reported[i].x;

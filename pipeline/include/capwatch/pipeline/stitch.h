@@ -139,7 +139,6 @@ struct PairOffset {
     cv::Point2d predicted_px;  // the same from the reported rail positions
     double score = 0.0;        // TM_CCOEFF_NORMED at the peak
     bool fell_back = false;    // score too low or peak at the search edge: predicted used
-    bool left_out = false;     // matched, but 1 mm or more from what the other pairs say: not used
     std::string reason;        // why it fell back
 };
 

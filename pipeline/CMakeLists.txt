@@ -10,6 +10,7 @@ add_library(capwatch_pipeline STATIC
   src/segment/segment.cpp
   src/segment/labels.cpp
   src/segment/unmeasured.cpp
+  src/segment/far_side.cpp
   src/segment/paper.cpp
   src/segment/flood.cpp
   src/segment/temporal.cpp

@@ -9,6 +9,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 
@@ -67,6 +68,54 @@ Scored score(const char* scenario, long long seed, std::vector<double> times_h) 
     return out;
 }
 
+// Mean signed x error (export - truth) of matched caps beyond 180 mm on
+// each side of the rail's axis, one scan of `seed`.
+struct SideBias {
+    double minus_x_mm = 0, plus_x_mm = 0;
+    size_t minus_caps = 0, plus_caps = 0;
+};
+
+SideBias side_bias(long long seed, double far_side_loss_share) {
+    app::Config config = app::default_config();
+    config.simulator.seed = seed;
+    config.segment.far_side_loss_share = far_side_loss_share;
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const auto info = app::capture_info(config, "");
+    const app::SimulatedScan scan = sim.scan(1, 32.0, 0);
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
+    storage::ScanInfo si;
+    si.scan_id = "000001";
+    si.started_at = "2025-03-18T08:00:00Z";
+    const app::ProcessedScan p =
+        app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
+    const app::ScanScore s = app::score_scan(truth, p.exported);
+    std::map<int, double> gt_x, found_x;
+    for (const auto& m : truth.mushrooms)
+        gt_x[m.id] = m.x_mm;
+    for (const auto& m : p.exported.mushrooms)
+        found_x[m.id] = m.x_mm;
+    SideBias b;
+    for (const auto& [g, e] : s.matches) {
+        const double x = gt_x[g], err = found_x[e] - x;
+        if (x < -180) {
+            b.minus_x_mm += err;
+            ++b.minus_caps;
+        } else if (x > 180) {
+            b.plus_x_mm += err;
+            ++b.plus_caps;
+        }
+    }
+    b.minus_x_mm /= static_cast<double>(std::max<size_t>(1, b.minus_caps));
+    b.plus_x_mm /= static_cast<double>(std::max<size_t>(1, b.plus_caps));
+    UNSCOPED_INFO("far_side_loss_share " << far_side_loss_share << ": mean x error " << b.minus_x_mm << " mm ("
+                  << b.minus_caps << " caps) beyond -180 mm, " << b.plus_x_mm << " mm (" << b.plus_caps
+                  << " caps) beyond +180 mm");
+    return b;
+}
+
 double mean(const std::vector<double>& v) {
     double s = 0;
     for (const double e : v)
@@ -110,6 +159,27 @@ TEST_CASE("Sizes are true sizes: no parallax growth off the rail's axis", "[sim]
     CHECK(std::abs(mean(r.near_axis_error_mm)) < 0.6);
     CHECK(std::abs(mean(r.off_axis_error_mm)) < 0.6);
     CHECK(std::abs(mean(r.off_axis_error_mm) - mean(r.near_axis_error_mm)) < 0.6);
+}
+
+TEST_CASE("Caps at the bed's sides sit where they grow: the band the stereo misses is made up",
+          "[sim][segment-accuracy]") {
+    // Every frame sees a cap 250 mm off the axis from the axis's side, and
+    // the flank past the second camera's silhouette has no depth: the mask
+    // stops short on the far side and the cap reads ~0.5 mm toward the axis
+    // on both sides of the bed. Seed 310 is the tests' own.
+    const SideBias fixed = side_bias(310, app::default_config().segment.far_side_loss_share);
+    REQUIRE(fixed.minus_caps > 20);
+    REQUIRE(fixed.plus_caps > 20);
+    // What is left in common is the stitch's offset for this scan (seeds
+    // 101-103 and 310-311 at 30-34 h: -0.3 to +0.3 mm); between the sides,
+    // the correction's own error (-0.28 to +0.04 mm, 44-50 caps a side here).
+    CHECK(std::abs(fixed.minus_x_mm) < 0.5);
+    CHECK(std::abs(fixed.plus_x_mm) < 0.5);
+    CHECK(std::abs(fixed.minus_x_mm - fixed.plus_x_mm) < 0.35);
+    // Without the correction the two sides lean toward each other (0.81 mm
+    // here, 1.0 to 1.2 mm between the outer sixths on tuning seeds 101-103).
+    const SideBias raw = side_bias(310, 0.0);
+    CHECK(raw.minus_x_mm - raw.plus_x_mm > 0.6);
 }
 
 TEST_CASE("Dense bed (more clusters, more noise): the targets hold", "[sim][segment-accuracy]") {

@@ -502,3 +502,61 @@ TEST_CASE("a cap beside a rejected instance is measured as the final labels show
     CHECK(s.caps[0].hidden_share == 0.0);
     require_measured_as_final(s, m.raster);
 }
+
+TEST_CASE("far sides: a cap off the rail's axis moves outward by half the band its far side lost", "[segment]") {
+    // Three 30 mm tall caps of 36 mm: left of the axis, on it, right of it.
+    // A camera at x 0 with a second one 63 mm along +x, 749 mm up.
+    Segmentation seg;
+    seg.labels = cv::Mat1i::zeros(10, 10);
+    for (const double x : {-250.0, 31.5, 250.0}) {
+        CapMeasurement m;
+        m.label = static_cast<int>(seg.caps.size()) + 1;
+        m.area_px = 1000;
+        m.x_mm = x;
+        m.y_mm = 400.0;
+        m.diameter_mm = 36.0;
+        m.height_mm = 30.0;
+        seg.caps.push_back(m);
+    }
+    ViewGeometry view;
+    view.camera_height_mm = 749.0;
+    view.stereo_baseline_mm = 63.0;
+    for (int i = 0; i < 17; ++i)
+        view.camera_mm.emplace_back(0.0, 60.0 * i);
+    SegmentConfig config;
+    config.far_side_loss_share = 0.1;
+
+    SECTION("the correction follows the view's geometry") {
+        Segmentation s = seg;
+        CHECK(refit_far_sides(s, view, config) == 3);
+        // Left cap: its -x side is seen across by the camera at +63 mm
+        // (tangent (63 + 268) / 719), its +x side by neither.
+        const double loss_left = 0.1 * 30.0 * (63.0 + 268.0) / 719.0;
+        CHECK(s.caps[0].x_mm == Approx(-250.0 - 0.5 * loss_left).margin(1e-9));
+        CHECK(s.caps[0].diameter_mm == Approx(36.0 + 2.0 / 3.14159265358979 * loss_left).margin(1e-9));
+        // Right cap: its +x side is seen across by the camera at 0.
+        const double loss_right = 0.1 * 30.0 * 268.0 / 719.0;
+        CHECK(s.caps[2].x_mm == Approx(250.0 + 0.5 * loss_right).margin(1e-9));
+        // Between the two cameras both sides lose alike: it stays put, and grows.
+        CHECK(s.caps[1].x_mm == Approx(31.5).margin(1e-9));
+        CHECK(s.caps[1].diameter_mm > 36.0);
+        CHECK(s.caps[0].flatness == Approx(30.0 / s.caps[0].diameter_mm));
+    }
+    SECTION("one camera: the left cap loses less") {
+        Segmentation s = seg;
+        view.stereo_baseline_mm = 0.0;
+        refit_far_sides(s, view, config);
+        CHECK(s.caps[0].x_mm == Approx(-250.0 - 0.5 * 0.1 * 30.0 * 268.0 / 719.0).margin(1e-9));
+    }
+    SECTION("turned off, or with no view, nothing moves") {
+        Segmentation s = seg;
+        config.far_side_loss_share = 0.0;
+        CHECK(refit_far_sides(s, view, config) == 0);
+        config.far_side_loss_share = 0.1;
+        CHECK(refit_far_sides(s, ViewGeometry{}, config) == 0);
+        for (size_t i = 0; i < s.caps.size(); ++i) {
+            CHECK(s.caps[i].x_mm == seg.caps[i].x_mm);
+            CHECK(s.caps[i].diameter_mm == seg.caps[i].diameter_mm);
+        }
+    }
+}

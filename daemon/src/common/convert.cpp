@@ -56,6 +56,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.split_min_dynamic_mm = s.split_min_dynamic_mm;
     c.reclaim_grow_mm = s.reclaim_grow_mm;
     c.max_unmeasured_share = s.max_unmeasured_share;
+    c.far_side_loss_share = s.far_side_loss_share;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;

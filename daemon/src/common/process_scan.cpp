@@ -14,6 +14,15 @@ namespace {
 double ms_since(Clock::time_point t0) {
     return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
 }
+
+pipeline::ViewGeometry view_of(const pipeline::Mosaic& mosaic, const pipeline::PinholeCamera& camera,
+                               double baseline_mm) {
+    pipeline::ViewGeometry view;
+    view.stereo_baseline_mm = baseline_mm;
+    view.camera_mm = mosaic.camera_mm;
+    view.camera_height_mm = mosaic.rig.solved ? mosaic.rig.height_mm : camera.height_mm;
+    return view;
+}
 } // namespace
 
 std::vector<storage::FrameImages> load_frames(const storage::CaptureSet& set, const storage::ScanInfo& scan,
@@ -68,6 +77,7 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     }
     // Last, so that nothing the temporal stages added stands on missing depth either.
     pipeline::drop_unmeasured(out.segmentation, out.mosaic.height_mm, out.mosaic.filled, segment_config);
+    pipeline::refit_far_sides(out.segmentation, view_of(out.mosaic, camera, config.camera.baseline_mm), segment_config);
     const double segment_ms = ms_since(t_segment);
 
     const auto t_track = Clock::now();

@@ -52,6 +52,11 @@ struct SegmentConfig {
     double max_unmeasured_share = 0.5;   // drop_unmeasured(): an instance more of whose cells than this
                                          //   have no measured height (unknown, or filled from neighbours)
                                          //   is not a cap: holes in the depth make edges of their own
+    double far_side_loss_share = 0.106;  // refit_far_sides(): the band a cap's side loses, as a share
+                                         //   of its height times the view's tangent across that side
+                                         //   (0: no refit). Measured, not derived: the x errors of
+                                         //   4204 caps, tuning seeds 101-103, fit 0.106 (0.111 on
+                                         //   free caps, 0.101 in clusters)
 
     // --- RD-GuideNet (the paper's values converted at its 0.925 px/mm) ---
     double peak_window_mm = 5.4;         // Gaussian-weighted 5x5 px window ...
@@ -268,6 +273,27 @@ int reclaim_previous(Segmentation& seg, const cv::Mat& previous_labels, const Ra
 // 40-60 % of its depth in ragged holes; their rims and the pieces of caps
 // beside them otherwise become instances. Returns the number removed.
 int drop_unmeasured(Segmentation& seg, const cv::Mat& height_mm, const cv::Mat& filled, const SegmentConfig& config);
+
+// Where the mosaic's frames were taken from (Mosaic::camera_mm and the
+// rig's height): what refit_far_sides() needs to know of the view.
+struct ViewGeometry {
+    std::vector<cv::Point2d> camera_mm; // optical centres, bed mm
+    double camera_height_mm = 0.0;      // above the casing
+    double stereo_baseline_mm = 0.0;    // the second camera's offset along bed x (0: one view)
+};
+
+// Far sides (beyond the paper): the rail moves the camera along the bed
+// only, so a cap off the rail's axis is seen from the axis's side in every
+// frame. Stereo depth exists only where both cameras see the surface, and
+// the flank that one camera sees past the other's silhouette has none: each
+// side of a cap that a camera looks outward across loses a band of its
+// outline, `far_side_loss_share` x the cap's height x the tangent of that
+// camera's view (the height the view's slope carries outward). The centre
+// moves back by half the difference of the two sides' bands, and the
+// diameter grows by 2/pi of their sum (a far half-outline pulled in by s
+// takes ~D s of a disc's area). Run it last: it changes measurements, not
+// labels. Returns the number of caps moved.
+int refit_far_sides(Segmentation& seg, const ViewGeometry& view, const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

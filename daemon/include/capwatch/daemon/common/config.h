@@ -110,6 +110,7 @@ struct SegmentSettings {
     double split_min_dynamic_mm = 0.5;
     double reclaim_grow_mm = 2.0;
     double max_unmeasured_share = 0.5;
+    double far_side_loss_share = 0.106;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

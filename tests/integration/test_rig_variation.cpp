@@ -107,6 +107,9 @@ TEST_CASE("A yawed camera: the solve reads the yaw off the rims and the mosaic i
     REQUIRE(on.rig.solved);
     CHECK(on.rig.yaw_deg == Approx(0.5).margin(0.03));
     CHECK(on.rig.rim_lines >= 8);
+    // Its standard error is reported, and the truth lies within it.
+    CHECK(on.rig.yaw_sd_deg > 0.0);
+    CHECK(std::abs(on.rig.yaw_deg - 0.5) < 4.0 * on.rig.yaw_sd_deg);
     // The drift is told apart from the yaw: 0.5 deg alone would read as 8.7 mm/m.
     CHECK(on.rig.drift_mm_per_m == Approx(2.0).margin(1.5));
     CHECK(on.worst_position_error_mm < 1.2);
@@ -211,4 +214,40 @@ TEST_CASE("Matched steps are the true steps, to hundredths of a millimetre", "[s
     CHECK(std::abs(mean.y) < 0.03);
     CHECK(std::abs(mean.x) < 0.03);
     CHECK(worst < 0.2);
+}
+
+// A step far from the others is either a false peak (stereo depth over the
+// gap between bins) or the carriage really slipping. The frames' edge
+// strips tell them apart: here the carriage slips 1.4 mm past the reported
+// stop 9, and stays 1.4 mm ahead. The stray step must stand (a rule that
+// leaves stray steps out puts stops 9-16 1.4 mm off).
+TEST_CASE("A carriage that slips: the stray step is confirmed and followed", "[sim][slow][rig]") {
+    app::Config config = rig_config(306);
+    config.simulator.rig.drift_mm_per_m = 0.0;
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const app::SimulatedScan scan = sim.scan(1, 30.0, 0);
+    const auto info = app::capture_info(config, "");
+    const pipeline::PinholeCamera camera = app::to_pipeline(info.camera);
+    constexpr size_t kSlipAt = 9;
+    constexpr double kSlipMm = 1.4;
+    std::vector<pipeline::Frame> frames;
+    for (size_t i = 0; i < scan.frames.size(); ++i) {
+        const auto& f = scan.frames[i];
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm - (i >= kSlipAt ? kSlipMm : 0.0)});
+    }
+    const pipeline::Mosaic m =
+        pipeline::stitch(frames, camera, app::to_pipeline(info.bed), app::to_pipeline(config.stitch));
+    REQUIRE(m.rig.solved);
+    REQUIRE(m.pairs.size() == scan.frames.size() - 1);
+    const pipeline::PairOffset& slip = m.pairs[kSlipAt - 1];
+    CHECK_FALSE(slip.fell_back);
+    CHECK_FALSE(slip.left_out);
+    CHECK_FALSE(slip.second_opinion);
+    // The matched step carries the slip: 1.4 mm over the reported 60.
+    CHECK(slip.offset_px.y - slip.predicted_px.y > 0.8 * kSlipMm * camera.fy / camera.height_mm);
+    double worst = 0;
+    for (size_t i = 0; i < scan.frames.size(); ++i)
+        worst = std::max(worst, cv::norm(m.camera_mm[i] - scan.frames[i].true_position_mm));
+    INFO("worst stop " << worst << " mm, rail scale " << m.rig.rail_scale);
+    CHECK(worst < 1.0);
 }

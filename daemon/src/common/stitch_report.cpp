@@ -32,6 +32,7 @@ nlohmann::ordered_json rig_json(const pipeline::RigSolve& rig) {
     j["roll_deg"] = rig.roll_deg;
     j["pitch_deg"] = rig.pitch_deg;
     j["yaw_deg"] = rig.yaw_deg;
+    j["yaw_sd_deg"] = rig.yaw_sd_deg;
     j["rim_lines"] = rig.rim_lines;
     j["casing_distance_mm"] = rig.casing_distance_mm;
     j["height_mm"] = rig.height_mm;
@@ -68,6 +69,10 @@ nlohmann::ordered_json stitch_report(const pipeline::Mosaic& mosaic, const std::
                                      {"fell_back", p.fell_back}};
         if (p.fell_back)
             pj["reason"] = p.reason;
+        if (p.second_opinion)
+            pj["second_opinion"] = true;
+        if (p.left_out)
+            pj["left_out"] = true;
         pairs.push_back(pj);
     }
     auto& cams = j["camera_mm"] = nlohmann::ordered_json::array();

@@ -108,8 +108,6 @@ struct UnionFind {
 };
 
 // Renumbers labels (through `map_in` when given: label -> new value, <= 0
-
-// Renumbers labels (through `map_in` when given: label -> new value, <= 0
 // drops it) to 1..N, keeping their order; returns N.
 int compact_labels(cv::Mat1i& labels, const std::vector<int>& map_in = {});
 

@@ -127,13 +127,18 @@ struct PairMatch {
     MatchResult match;
 };
 
-// The bottom strip of frame a found in frame b, as the paper does it, or
-// the top strip of frame b found in frame a: the one whose footprint lies
-// nearer the middle of the bed first (over the far half of the rail the
-// bottom strips look past the last bin), the other if that one fails.
+// The strip halfway between the two stops first (MiddleFirst); where it
+// fails, or with EdgesOnly (a second opinion on a step the middle strip
+// gave), the bottom strip of frame a found in frame b, as the paper does
+// it, or the top strip of frame b found in frame a: the one whose
+// footprint lies nearer the middle of the bed first (over the far half of
+// the rail the bottom strips look past the last bin), the other if that
+// one fails.
+enum class PairStrips { MiddleFirst, EdgesOnly };
 PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h_a, const Frame& b,
                            const cv::Mat1b& gray_b, HeightSpan h_b, cv::Point2d cam_a, cv::Point2d cam_b,
-                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg);
+                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
+                           PairStrips strips = PairStrips::MiddleFirst);
 
 // The paper's match on the raw frames: frame a's bottom strip in frame b.
 PairMatch match_pair_frames(const cv::Mat1b& gray_a, const cv::Mat1b& gray_b, cv::Point2d cam_a,

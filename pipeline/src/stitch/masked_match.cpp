@@ -120,9 +120,10 @@ MatchResult match_template_masked(const GridValues& search, const GridValues& te
         return out;
     }
     const Prepared t = prepare(templ), s = prepare(search);
-    cv::Scalar mean, sd;
-    cv::meanStdDev(templ.value, mean, sd, templ.valid);
-    if (t.cells < 16 || sd[0] < 1.0) {
+    // The template's values are centred on their mean: the sum of their
+    // squares is the cells' variance.
+    const double sd = t.cells > 0 ? std::sqrt(cv::sum(t.square)[0] / t.cells) : 0.0;
+    if (t.cells < 16 || sd < 1.0) {
         out.reason = "template has no texture (dark or blank frame)";
         return out;
     }

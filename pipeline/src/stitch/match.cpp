@@ -157,7 +157,8 @@ namespace detail {
 
 PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h_a, const Frame& b,
                            const cv::Mat1b& gray_b, HeightSpan h_b, cv::Point2d cam_a, cv::Point2d cam_b,
-                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg) {
+                           const PinholeCamera& cam, const BedRegion& region, const StitchConfig& cfg,
+                           PairStrips strips) {
     const int strip = std::clamp(static_cast<int>(std::lround(cfg.match_strip_mm / cam.mm_per_px_y())), 8,
                                  cam.height / 2);
     const double mid_strip_v = 0.5 * strip - cam.cy; // strip centre from the optical axis, px (top strip)
@@ -181,7 +182,7 @@ PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h
     // 15-25 deg off the axis, differently in each frame (measured on a
     // noiseless bed, before matching on the casing alone: a strip over the
     // gap between bins read the step 0.6-1 mm short).
-    {
+    if (strips == PairStrips::MiddleFirst) {
         const double mid_v = cam.cy + 0.5 * (cam_b.y - cam_a.y) * cam.fy / cam.height_mm;
         const int mid_top = std::clamp(static_cast<int>(std::lround(mid_v - 0.5 * strip)), 0, cam.height - strip);
         int rows = 0;

@@ -273,6 +273,69 @@ void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& ste
     }
 }
 
+// A matched step far from what the other steps say about the rail may be
+// a false peak (stereo depth over the gap between bins: steps 1.5-3.5 mm
+// long, scored 0.5-0.7 where the others score ~0.9, and a rail scale solved
+// from them 0.2-0.7 % long) or a real slip of the carriage (seed 301: one
+// step 1.4 mm long, the rest short by as much together). The steps' own
+// scatter is the rail stops' (tenths of a millimetre): a step more than
+// kStrayScatters robust standard deviations (1.4826 MAD), and at least
+// kMinStrayMm, from the median departure from the rail, on either axis, is
+// stray; one scored kLowScore under the median score is doubtful.
+struct SuspectSteps {
+    std::vector<size_t> stray, doubtful;
+    cv::Point2d centre_mm, bound_mm; // the median departure from the rail, and how far a step may lie from it
+    cv::Point2d off_centre(cv::Point2d departure) const {
+        return {std::abs(departure.x - centre_mm.x) / bound_mm.x, std::abs(departure.y - centre_mm.y) / bound_mm.y};
+    }
+    // How far outside the bound, in bounds (<= 1: within it).
+    double strayness(cv::Point2d departure) const {
+        const cv::Point2d o = off_centre(departure);
+        return std::max(o.x, o.y);
+    }
+};
+
+SuspectSteps suspect_steps(std::span<const double> step_x, std::span<const double> step_y,
+                           std::span<const cv::Point2d> reported, std::span<const uint8_t> use,
+                           std::span<const PairOffset> pairs) {
+    constexpr double kStrayScatters = 3.0, kMinStrayMm = 1.0, kLowScore = 0.15;
+    constexpr size_t kMinSteps = 6;
+    SuspectSteps out;
+    std::array<std::vector<double>, 3> value; // departure x, y; score
+    for (size_t i = 0; i < use.size(); ++i)
+        if (use[i]) {
+            value[0].push_back(step_x[i] - (reported[i + 1].x - reported[i].x));
+            value[1].push_back(step_y[i] - (reported[i + 1].y - reported[i].y));
+            value[2].push_back(pairs[i].score);
+        }
+    if (value[0].size() < kMinSteps)
+        return out;
+    const auto median = [](std::vector<double> v) {
+        std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+        return v[v.size() / 2];
+    };
+    std::array<double, 2> centre{}, bound{};
+    for (size_t a = 0; a < 2; ++a) {
+        centre[a] = median(value[a]);
+        std::vector<double> spread;
+        for (const double d : value[a])
+            spread.push_back(std::abs(d - centre[a]));
+        bound[a] = std::max(kMinStrayMm, kStrayScatters * 1.4826 * median(spread));
+    }
+    const double low_score = median(value[2]) - kLowScore;
+    out.centre_mm = {centre[0], centre[1]};
+    out.bound_mm = {bound[0], bound[1]};
+    for (size_t i = 0; i < use.size(); ++i) {
+        if (!use[i])
+            continue;
+        if (out.strayness(cv::Point2d(step_x[i], step_y[i]) - (reported[i + 1] - reported[i])) > 1.0)
+            out.stray.push_back(i);
+        else if (pairs[i].score < low_score)
+            out.doubtful.push_back(i);
+    }
+    return out;
+}
+
 } // namespace
 
 Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const BedRegion& region,
@@ -371,6 +434,7 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
                 } else {
                     yaw = fit.yaw_deg;
                     rig.rim_lines = fit.lines_used;
+                    rig.yaw_sd_deg = fit.yaw_sd_deg;
                 }
                 // The plane's normal was read as if there were no yaw: a
                 // yawed camera sees the roll and pitch turned by it.
@@ -424,6 +488,39 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         if (po.fell_back)
             warnings.push_back("frames " + std::to_string(i) + "-" + std::to_string(i + 1) +
                                ": using the rail's offset (" + po.reason + ")");
+    }
+
+    // A stray or doubtful step gets a second opinion from the strips at the
+    // frames' edges. Agreeing with it, the step stands (a stray one is a
+    // real slip); nearer the other steps, the second opinion replaces it;
+    // else a stray step is left out, and the rail's prior spans it.
+    if (config.method == StitchMethod::Orthographic) {
+        const SuspectSteps suspect = suspect_steps(step_x, step_y, reported, use, pairs);
+        constexpr double kSameStepMm = 0.5;
+        const auto second_opinion = [&](size_t i, bool stray) {
+            const PairMatch edges = match_pair_ortho(frames[i], gray[i], spans[i], frames[i + 1], gray[i + 1],
+                                                     spans[i + 1], reported[i], reported[i + 1], cam, region,
+                                                     config, PairStrips::EdgesOnly);
+            const cv::Point2d first(step_x[i], step_y[i]), rail = reported[i + 1] - reported[i];
+            if (edges.match.ok && cv::norm(edges.step_mm - first) <= kSameStepMm)
+                return;
+            PairOffset& po = pairs[i];
+            const double edges_off = suspect.strayness(edges.step_mm - rail);
+            if (edges.match.ok && edges_off <= 1.0 && edges_off < suspect.strayness(first - rail)) {
+                step_x[i] = edges.step_mm.x;
+                step_y[i] = edges.step_mm.y;
+                po.score = edges.match.score;
+                po.offset_px = {step_x[i] * camera.fx / camera.height_mm, step_y[i] * camera.fy / camera.height_mm};
+                po.second_opinion = true;
+            } else if (stray) {
+                use[i] = 0;
+                po.left_out = true;
+            }
+        };
+        for (const size_t i : suspect.stray)
+            second_opinion(i, true);
+        for (const size_t i : suspect.doubtful)
+            second_opinion(i, false);
     }
 
     std::vector<double> rep_x(n), rep_y(n);

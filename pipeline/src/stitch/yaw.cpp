@@ -124,7 +124,6 @@ YawFit fit_yaw_from_rims(std::span<const Frame> frames, const PinholeCamera& cam
                 lines.push_back(line);
         }
     }
-    out.lines_found = static_cast<int>(lines.size());
     constexpr int kMinLines = 4;
     if (lines.size() < static_cast<size_t>(kMinLines)) {
         out.note = "too few straight rims in view to find the yaw (" + std::to_string(lines.size()) + " lines)";

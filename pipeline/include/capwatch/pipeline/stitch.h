@@ -104,6 +104,7 @@ struct RigSolve {
     double roll_deg = 0.0;          // about the rail's axis
     double pitch_deg = 0.0;         // about the cross-bed axis
     double yaw_deg = 0.0;           // about the optical axis, from the bins' rims (fit_yaw_from_rims)
+    double yaw_sd_deg = 0.0;        // its standard error, from the rim lines' scatter (0: not read this scan)
     int rim_lines = 0;              // rim lines the yaw came from (0: carried from the last scan, or none)
     double casing_distance_mm = 0.0;// optical centre to the casing plane, as the depth reads it
     double height_mm = 0.0;         // ... in true mm: the camera's height, solved
@@ -139,6 +140,9 @@ struct PairOffset {
     cv::Point2d predicted_px;  // the same from the reported rail positions
     double score = 0.0;        // TM_CCOEFF_NORMED at the peak
     bool fell_back = false;    // score too low or peak at the search edge: predicted used
+    bool second_opinion = false; // the first match lay far from what the other pairs say; the frames'
+                                 //   edge strips, nearer them, gave this one (also for a low score)
+    bool left_out = false;     // ... and they did not either: not used
     std::string reason;        // why it fell back
 };
 
@@ -224,7 +228,7 @@ struct YawFit {
     double yaw_deg = 0.0;
     double yaw_sd_deg = 0.0;  // standard error, from the lines' scatter about themselves
     double rms_mm = 0.0;      // mean scatter of a rim's edge about its line
-    int lines_found = 0, lines_used = 0;
+    int lines_used = 0;
     std::string note;
 };
 YawFit fit_yaw_from_rims(std::span<const Frame> frames, const PinholeCamera& camera, double casing_depth_mm);

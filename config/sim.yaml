@@ -90,6 +90,8 @@ simulator:
   cap_height_scale: 1.0    # cap tops and stems times this (real beds run 0.8-1.4)
   depth: synthetic         # synthetic (a stereo-like model) | stereo (the ZED backend's matcher on
                            #   a rendered left/right pair; ~1 s more a frame)
+  renderer: raster         # raster (meshes) | raymarch (the height field itself, with its own camera,
+                           #   shading and depth model: the independent cross-check; ~3 s a frame)
   rig:                     # how the simulated rig departs from what it reports (the camera
                            #   section above and each frame's rail_mm): the stitcher must find these
     height_error_mm: 0.0   # true optical-centre height minus camera.height_mm

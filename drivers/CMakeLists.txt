@@ -6,6 +6,7 @@ add_library(capwatch_drivers STATIC
   sim/src/noise.cpp
   sim/src/rasterizer.cpp
   sim/src/renderer.cpp
+  sim/src/ray_marcher.cpp
   sim/src/ground_truth.cpp
   serial/src/serial_port.cpp
   rail/src/grbl_protocol.cpp

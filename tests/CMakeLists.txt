@@ -54,7 +54,7 @@ capwatch_add_test(test_pipeline
           pipeline/test_segment_input.cpp pipeline/test_track.cpp
   LIBS capwatch::pipeline)
 capwatch_add_test(test_drivers
-  SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp drivers/test_grbl_protocol.cpp
+  SOURCES drivers/test_bed_model.cpp drivers/test_renderer.cpp drivers/test_ray_marcher.cpp drivers/test_grbl_protocol.cpp
           drivers/test_serial_port.cpp drivers/test_grbl_rail.cpp drivers/test_gpio.cpp drivers/test_usb.cpp
           drivers/test_zed_camera.cpp drivers/test_disparity_repair.cpp
   LIBS capwatch::drivers)

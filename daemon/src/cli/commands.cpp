@@ -72,6 +72,7 @@ int run_simulate(const Config& base, const SimulateOptions& opt) {
     override_with(config.camera.height_mm, opt.camera_height_mm);
     override_with(config.simulator.cap_height_scale, opt.cap_height_scale);
     override_with(config.simulator.depth, opt.depth);
+    override_with(config.simulator.renderer, opt.renderer);
     SimRigConfig& rig = config.simulator.rig;
     override_with(rig.height_error_mm, opt.height_error_mm);
     override_with(rig.roll_deg, opt.roll_deg);

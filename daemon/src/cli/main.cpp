@@ -56,6 +56,9 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0.5, 2.0));
     simulate->add_option("--depth", sim.depth, "synthetic, or stereo: the ZED backend's matcher on rendered pairs")
         ->check(CLI::IsMember({"synthetic", "stereo"}));
+    simulate->add_option("--renderer", sim.renderer,
+                         "raster (meshes), or raymarch: the independent ray-marched height field")
+        ->check(CLI::IsMember({"raster", "raymarch"}));
     // The camera as its calibration reports it; written to capture.yaml.
     simulate->add_option("--fx", sim.fx, "reported focal length across, px")->check(CLI::Range(100.0, 5000.0));
     simulate->add_option("--fy", sim.fy, "reported focal length along, px")->check(CLI::Range(100.0, 5000.0));

@@ -190,6 +190,7 @@ SimulatorConfig parse_simulator(const YamlMap& y) {
     s.scenario = y.choice("scenario", {"default", "dense"}, s.scenario);
     s.cap_height_scale = y.number("cap_height_scale", 0.5, 2.0, s.cap_height_scale);
     s.depth = y.choice("depth", {"synthetic", "stereo"}, s.depth);
+    s.renderer = y.choice("renderer", {"raster", "raymarch"}, s.renderer);
     if (auto m = y.optional_map("rig"))
         s.rig = parse_sim_rig(*m);
     s.seed = y.integer("seed", 0, 2147483647, static_cast<int>(s.seed));

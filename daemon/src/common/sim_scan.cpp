@@ -3,11 +3,13 @@
 #include "capwatch/daemon/common/convert.h"
 #include "capwatch/sim/ground_truth.h"
 #include "capwatch/sim/noise.h"
+#include "capwatch/sim/ray_marcher.h"
 
 #include <atomic>
 #include <cmath>
 #include <exception>
 #include <mutex>
+#include <optional>
 #include <thread>
 
 namespace capwatch::app {
@@ -66,6 +68,13 @@ SimulatedScan ScanSimulator::scan(int scan_index, double time_h, int threads) co
     s.time_h = time_h;
     s.state = m_model->state_at(time_h);
     const sim::SimScene scene = m_renderer->prepare(s.state, scan_index);
+    std::optional<sim::RayMarcher> marcher;
+    if (m_config.simulator.renderer == "raymarch")
+        marcher.emplace(*m_model, s.state);
+    const sim::SimCamera camera = to_sim(m_config.camera);
+    const auto render = [&](cv::Point2d at, uint64_t seed) {
+        return marcher ? marcher->render(camera, at, seed) : m_renderer->render(scene, at, seed);
+    };
     const RailConfig& rail = m_config.rail;
     s.frames.resize(static_cast<size_t>(rail.stops));
     parallel_for(rail.stops, threads, [&](int i) {
@@ -74,10 +83,10 @@ SimulatedScan ScanSimulator::scan(int scan_index, double time_h, int threads) co
         f.true_position_mm = m_model->true_camera_position(f.rail_mm, scan_index);
         const uint64_t seed = sim::mix64(m_model->scenario().seed,
                                          sim::mix64(static_cast<uint64_t>(scan_index), static_cast<uint64_t>(i)));
-        f.image = m_renderer->render(scene, f.true_position_mm, seed);
+        f.image = render(f.true_position_mm, seed);
         if (m_stereo) {
-            const sim::RenderedFrame right = m_renderer->render(
-                scene, {f.true_position_mm.x + m_renderer->camera().baseline_mm, f.true_position_mm.y}, ~seed);
+            const sim::RenderedFrame right =
+                render({f.true_position_mm.x + m_renderer->camera().baseline_mm, f.true_position_mm.y}, ~seed);
             cv::Mat sbs;
             cv::hconcat(f.image.rgb, right.rgb, sbs);
             const drivers::StereoDepth::Result r = m_stereo->compute(sbs);

@@ -28,6 +28,7 @@ struct SimulateOptions {
     std::optional<double> dark_frame_share;   // frames that come out black
     std::optional<double> cap_height_scale;   // cap tops and stems times this
     std::optional<std::string> depth;         // synthetic | stereo
+    std::optional<std::string> renderer;      // raster | raymarch
     bool no_picking = false;
     bool quiet = false;                       // no line per scan (the bench's suites)
     // The camera as its calibration reports it (over camera.* in the config).

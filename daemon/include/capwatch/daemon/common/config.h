@@ -132,6 +132,7 @@ struct SimulatorConfig {
     std::string scenario = "default";
     double cap_height_scale = 1.0;      // cap tops and stems times this
     std::string depth = "synthetic";    // synthetic | stereo (the ZED backend's matcher on rendered pairs)
+    std::string renderer = "raster";    // raster (meshes) | raymarch (the height field, sim::RayMarcher)
     SimRigConfig rig;
     long long seed = 1;
     double start_h = 26.0;

@@ -2,7 +2,7 @@
 // drifting, with a long rail or a biased depth. Each variation is checked
 // with the rig solve on (it must find the variation and keep the mosaic
 // true) and off (the same figure must fail, so the test proves the solve).
-// Seeds 301-309 are the tests' own: not the generalisation suite's held-out
+// Seeds 301-306, 308 and 309 are the tests' own: not the generalisation suite's held-out
 // seeds, and not the ones the solve was tuned on.
 //
 #include "capwatch/daemon/common/config.h"

@@ -266,7 +266,10 @@ TEST_CASE("capwatchd: processing that runs past schedule.processing_stall_s hold
 
 TEST_CASE("capwatchd: a failed self-test exits non-zero with the reason and never says READY", "[cli][daemon][bad-input]") {
     TempDir dir("capwatchd");
-    const fs::path cfg = write_config(dir.path(), "rig.yaml", "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\n");
+    // Any free API port: the default 8080 may be taken on a test machine
+    // (`make demo` serves there), and a taken port stops the start first.
+    const fs::path cfg = write_config(dir.path(), "rig.yaml",
+                                      "rail:\n  backend: grbl\n  port: /dev/ttyCAPWATCH-none\napi:\n  port: 0\n");
     NotifySocket sock(dir / "notify.sock");
     Daemon d({"--config", cfg.string(), "--once"}, sock.path(), dir / "log.txt", false);
     const int rc = d.wait(std::chrono::seconds(30));

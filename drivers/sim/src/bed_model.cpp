@@ -369,9 +369,13 @@ double BedModel::ground_height(double x, double y) const {
 }
 
 double BedModel::surface_height(const BedState& state, double x, double y, int* cap_id) const {
+    return surface_height(std::span<const CapState>(state.caps), x, y, cap_id);
+}
+
+double BedModel::surface_height(std::span<const CapState> caps, double x, double y, int* cap_id) const {
     double best = ground_height(x, y);
     int id = 0;
-    for (const CapState& c : state.caps) {
+    for (const CapState& c : caps) {
         const double h = c.height_at(x, y);
         if (h >= 0.0 && h > best) {
             best = h;

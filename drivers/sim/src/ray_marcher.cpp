@@ -32,7 +32,7 @@ cv::Matx33d camera_from_nadir(double roll_deg, double pitch_deg, double yaw_deg)
 
 } // namespace
 
-RayMarcher::RayMarcher(const BedModel& model, const BedState& state) : m_model(model), m_state(state) {
+RayMarcher::RayMarcher(const BedModel& model, const BedState& state) : m_model(model) {
     double x0 = 0, x1 = 0, y0 = 0, y1 = 0;
     bool first = true;
     for (const Bin& b : model.bins()) {
@@ -47,18 +47,17 @@ RayMarcher::RayMarcher(const BedModel& model, const BedState& state) : m_model(m
     m_cols = static_cast<int>(std::ceil((x1 - x0 + 2 * kMarginMm) / m_cell_mm));
     m_rows = static_cast<int>(std::ceil((y1 - y0 + 2 * kMarginMm) / m_cell_mm));
     int top_id = 0;
-    for (const CapState& c : m_state.caps)
+    for (const CapState& c : state.caps)
         top_id = std::max(top_id, c.id);
     m_albedo_of_id.assign(static_cast<size_t>(top_id) + 1, cv::Vec3f(0, 0, 0));
     m_edge_of_id.assign(static_cast<size_t>(top_id) + 1, 0.0);
-    for (const CapState& c : m_state.caps) {
+    for (const CapState& c : state.caps) {
         m_albedo_of_id[static_cast<size_t>(c.id)] = c.albedo;
         m_edge_of_id[static_cast<size_t>(c.id)] = c.edge_mm;
     }
     m_caps_in_cell.assign(static_cast<size_t>(m_cols) * static_cast<size_t>(m_rows), {});
     cv::Mat1f highest(m_rows, m_cols, static_cast<float>(-model.scenario().floor_below_casing_mm));
-    for (size_t k = 0; k < m_state.caps.size(); ++k) {
-        const CapState& c = m_state.caps[k];
+    for (const CapState& c : state.caps) {
         const double reach = c.radius_mm() * (1.0 + c.elongation) + 0.5;
         const int c0 = std::max(0, static_cast<int>((c.x_mm - reach - m_x0) / m_cell_mm));
         const int c1 = std::min(m_cols - 1, static_cast<int>((c.x_mm + reach - m_x0) / m_cell_mm));
@@ -67,7 +66,7 @@ RayMarcher::RayMarcher(const BedModel& model, const BedState& state) : m_model(m
         for (int r = r0; r <= r1; ++r)
             for (int cc = c0; cc <= c1; ++cc) {
                 m_caps_in_cell[static_cast<size_t>(r) * static_cast<size_t>(m_cols) + static_cast<size_t>(cc)]
-                    .push_back(static_cast<int>(k));
+                    .push_back(c);
                 highest(r, cc) = std::max(highest(r, cc), static_cast<float>(c.top_mm));
             }
     }
@@ -86,29 +85,23 @@ RayMarcher::RayMarcher(const BedModel& model, const BedState& state) : m_model(m
     cv::dilate(highest, m_bound, cv::Mat::ones(3, 3, CV_8U));
 }
 
+bool RayMarcher::cell_at(double x, double y, int& col, int& row) const {
+    col = static_cast<int>(std::floor((x - m_x0) / m_cell_mm));
+    row = static_cast<int>(std::floor((y - m_y0) / m_cell_mm));
+    return col >= 0 && row >= 0 && col < m_cols && row < m_rows;
+}
+
 double RayMarcher::height(double x, double y, int* cap_id) const {
-    double best = m_model.ground_height(x, y);
-    int id = 0;
-    const int c = static_cast<int>(std::floor((x - m_x0) / m_cell_mm));
-    const int r = static_cast<int>(std::floor((y - m_y0) / m_cell_mm));
-    if (c >= 0 && r >= 0 && c < m_cols && r < m_rows)
-        for (const int k : m_caps_in_cell[static_cast<size_t>(r) * static_cast<size_t>(m_cols) + static_cast<size_t>(c)]) {
-            const CapState& cap = m_state.caps[static_cast<size_t>(k)];
-            const double h = cap.height_at(x, y);
-            if (h >= 0.0 && h > best) {
-                best = h;
-                id = cap.id;
-            }
-        }
-    if (cap_id)
-        *cap_id = id;
-    return best;
+    int c = 0, r = 0;
+    if (!cell_at(x, y, c, r))
+        return m_model.surface_height(std::span<const CapState>(), x, y, cap_id);
+    return m_model.surface_height(m_caps_in_cell[static_cast<size_t>(r) * static_cast<size_t>(m_cols) + static_cast<size_t>(c)],
+                                  x, y, cap_id);
 }
 
 double RayMarcher::bound_at(double x, double y) const {
-    const int c = static_cast<int>(std::floor((x - m_x0) / m_cell_mm));
-    const int r = static_cast<int>(std::floor((y - m_y0) / m_cell_mm));
-    if (c < 0 || r < 0 || c >= m_cols || r >= m_rows)
+    int c = 0, r = 0;
+    if (!cell_at(x, y, c, r))
         return -m_model.scenario().floor_below_casing_mm + 0.3;
     return m_bound(r, c);
 }

@@ -285,13 +285,10 @@ void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& ste
 struct SuspectSteps {
     std::vector<size_t> stray, doubtful;
     cv::Point2d centre_mm, bound_mm; // the median departure from the rail, and how far a step may lie from it
-    cv::Point2d off_centre(cv::Point2d departure) const {
-        return {std::abs(departure.x - centre_mm.x) / bound_mm.x, std::abs(departure.y - centre_mm.y) / bound_mm.y};
-    }
-    // How far outside the bound, in bounds (<= 1: within it).
+    // How far from the centre, in bounds, on the farther axis (<= 1: within them).
     double strayness(cv::Point2d departure) const {
-        const cv::Point2d o = off_centre(departure);
-        return std::max(o.x, o.y);
+        return std::max(std::abs(departure.x - centre_mm.x) / bound_mm.x,
+                        std::abs(departure.y - centre_mm.y) / bound_mm.y);
     }
 };
 

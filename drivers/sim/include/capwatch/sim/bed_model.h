@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 
 #include <cstdint>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -141,6 +142,9 @@ public:
     // The true surface (ground and caps) straight from above, and the cap
     // whose top is highest there (0: none).
     double surface_height(const BedState& state, double x, double y, int* cap_id = nullptr) const;
+    // The same over `caps` only (those that may reach (x, y): a renderer's
+    // spatial index).
+    double surface_height(std::span<const CapState> caps, double x, double y, int* cap_id = nullptr) const;
 
     // Where the optical centre really is when the rail reports `rail_mm`
     // during scan `scan_index` (bed mm).

@@ -26,7 +26,8 @@ namespace capwatch::sim {
 
 class RayMarcher {
 public:
-    // `state` is copied: the marcher is built once a scan.
+    // The caps of `state` are copied into the marcher's cells: it is built
+    // once a scan.
     RayMarcher(const BedModel& model, const BedState& state);
 
     // The frame the camera takes from `camera_pos_mm` (its true optical
@@ -45,14 +46,14 @@ public:
     double march(const cv::Vec3d& eye, const cv::Vec3d& dir) const;
 
 private:
+    bool cell_at(double x, double y, int& col, int& row) const; // false: outside the grid
     double bound_at(double x, double y) const; // no surface within a cell's reach stands higher
 
     const BedModel& m_model;
-    BedState m_state;
     double m_cell_mm = 4.0;
     double m_x0 = 0, m_y0 = 0;
     int m_cols = 0, m_rows = 0;
-    std::vector<std::vector<int>> m_caps_in_cell; // indices into m_state.caps
+    std::vector<std::vector<CapState>> m_caps_in_cell; // the caps that may reach each cell
     cv::Mat1f m_bound;                            // per cell: the highest surface within one cell of it
     std::vector<cv::Vec3f> m_albedo_of_id;
     std::vector<double> m_edge_of_id;

@@ -21,6 +21,7 @@ camera:
   min_depth_mm: 450.0          # the stereo search covers this range (caps to the casing)
   max_depth_mm: 1100.0
   specular_fill_radius_mm: 15.0  # a cap's highlight reads as a pit; pits up to twice this wide are refilled (0: off)
+  min_texture_dn: 1.5          # no depth where the RMS grey step along the rows is under this (ZED's texture confidence; 0: off)
   grab_timeout_s: 2.0
   max_failures: 3              # failed grabs (USB reset and reopen between) before "camera lost"
 

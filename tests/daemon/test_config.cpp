@@ -44,6 +44,7 @@ TEST_CASE("The Jetson deployment config is valid", "[config]") {
     CHECK(c.rail.homing);
     CHECK(c.camera.exposure == 300);
     CHECK(c.camera.specular_fill_radius_mm == Approx(15.0));
+    CHECK(c.camera.min_texture_dn == Approx(1.5));
     CHECK(c.light.backend == "gpio");
     CHECK(c.storage.state_dir == "/var/lib/capwatch");
     CHECK(c.rail.home_each_scan);
@@ -76,6 +77,8 @@ TEST_CASE("Config errors name the file, line, key path and expectation", "[confi
                       Contains("rail.home_each_scan") && Contains("needs homing"));
     CHECK_THROWS_WITH(parse_config("camera:\n  specular_fill_radius_mm: -2\n", "s.yaml"),
                       Contains("camera.specular_fill_radius_mm") && Contains("[0, 200]"));
+    CHECK_THROWS_WITH(parse_config("camera:\n  min_texture_dn: 80\n", "t.yaml"),
+                      Contains("camera.min_texture_dn") && Contains("[0, 50]"));
     CHECK_THROWS_WITH(parse_config("camera:\n  max_depth_mm: 700\n", "l.yaml"),
                       Contains("camera.max_depth_mm") && Contains("must lie inside"));
     CHECK_THROWS_WITH(parse_config("colour: blue\n", "j.yaml"), Contains("colour: unknown key"));

@@ -142,6 +142,68 @@ TEST_CASE("zed: depth from a rendered side-by-side pair within 2 mm of the truth
     CHECK(std::abs(with_repair) < 2.0);
 }
 
+TEST_CASE("zed: a bin's cross rim, with nothing to match along the rows, gets no depth rather than a wrong one", "[sim][camera][zed]") {
+    sim::BedScenario scenario = sim::scenario_preset("default");
+    scenario.seed = 7;
+    const sim::BedModel model(scenario);
+    REQUIRE(model.bins().size() >= 2);
+    const sim::SimCamera cam;
+    const sim::BedRenderer renderer(model, cam);
+    const sim::SimScene scene = renderer.prepare(model.state_at(40.0), 1);
+    // Over the gap between the first two bins: both cross rims in view.
+    const double gap_y = 0.5 * (model.bins()[0].y1 + model.bins()[1].y0);
+    const Pair pair = render_pair(renderer, scene, {0.0, gap_y});
+    TempDir dir("zed-rim");
+    const fs::path calib = dir / "SN1.conf";
+    write_calibration(calib, cam);
+
+    struct Tally {
+        long rim = 0, rim_wrong = 0;         // cross rim pixels; with a depth more than 3 mm off
+        long casing_or_cap = 0, covered = 0; // and how many of those have depth
+    };
+    const auto tally = [&](double min_texture_dn) {
+        StereoOptions so;
+        so.min_texture_dn = min_texture_dn;
+        const StereoDepth stereo(load_zed_calibration(calib), cv::Size(cam.width, cam.height), so);
+        const cv::Mat1f z = stereo.compute(pair.sbs).depth_mm;
+        const int seen_from = static_cast<int>(std::ceil(cam.fx * cam.baseline_mm / cam.height_mm));
+        // The cross rims only: the long rims along the bed's sides stand
+        // across the rows, which is texture to match.
+        const double inside_long_rims_mm = model.bins()[0].inner_x1 - 20.0;
+        const auto column_at = [&](double x_mm) {
+            return static_cast<int>(cam.cx + cam.fx * x_mm / (cam.height_mm - scenario.rim_height_mm));
+        };
+        const int cross_from = column_at(-inside_long_rims_mm), cross_to = column_at(inside_long_rims_mm);
+        Tally t;
+        for (int y = 0; y < z.rows; ++y)
+            for (int x = seen_from; x < z.cols; ++x) {
+                const sim::SurfaceKind kind = sim::surface_kind(pair.surface(y, x));
+                const bool has = std::isfinite(z(y, x));
+                if (kind == sim::SurfaceKind::Rim) {
+                    if (x < cross_from || x > cross_to)
+                        continue;
+                    ++t.rim;
+                    t.rim_wrong += has && std::abs(z(y, x) - pair.true_z(y, x)) > 3.0f;
+                } else if (sim::is_casing_or_cap(kind)) {
+                    ++t.casing_or_cap;
+                    t.covered += has;
+                }
+            }
+        return t;
+    };
+    const Tally gated = tally(1.5), ungated = tally(0.0);
+    INFO("rim pixels " << gated.rim << ": wrong by > 3 mm " << ungated.rim_wrong << " ungated, " << gated.rim_wrong
+                       << " gated; casing and caps covered " << ungated.covered << " -> " << gated.covered << " of "
+                       << gated.casing_or_cap);
+    REQUIRE(gated.rim > 10000);
+    // Without the gate most of the rims read wrong.
+    CHECK(ungated.rim_wrong > gated.rim / 2);
+    CHECK(gated.rim_wrong * 4 < ungated.rim_wrong);
+    // The casing and the caps keep their depth.
+    CHECK(gated.covered >= 0.95 * static_cast<double>(gated.casing_or_cap));
+    CHECK(ungated.covered - gated.covered <= 0.05 * static_cast<double>(gated.casing_or_cap));
+}
+
 TEST_CASE("zed: wrong frame sizes, black frames and broken calibration files are refused", "[camera][zed][bad-input]") {
     TempDir dir("zed");
     const sim::SimCamera cam;

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <sstream>
 
 using capwatch::testing::small_camera_yaml;
@@ -119,19 +120,29 @@ TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
     CHECK(rig["roll_deg"].get<double>() == Approx(1.0).margin(0.15));
     CHECK(rig["pitch_deg"].get<double>() == Approx(-0.5).margin(0.15));
     // Depth from the ZED backend's stereo matcher on a rendered pair: the
-    // casing reads at the camera's height.
+    // casing, the commonest depth, reads at the camera's height. On this
+    // quarter-size camera one pixel of disparity is 51 mm there, and the
+    // matcher's sub-pixel step locks to whole pixels, so the bound is half
+    // a pixel of disparity (about 25 mm).
     const Result stereo = run_cli(base + "--depth stereo --out '" + (dir / "stereo").string() + "'", log);
     REQUIRE(stereo.exit_code == 0);
     const cv::Mat sd = cv::imread((dir / "stereo" / "scans" / "000001" / "08.depth.png").string(), cv::IMREAD_UNCHANGED);
     REQUIRE(sd.type() == CV_16UC1);
-    std::vector<uint16_t> known;
+    std::map<long, long> by_mm; // depth, mm -> pixels
+    long known = 0;
     for (int r = 0; r < sd.rows; ++r)
         for (int c = sd.cols / 4; c < 3 * sd.cols / 4; ++c)
-            if (sd.at<uint16_t>(r, c))
-                known.push_back(sd.at<uint16_t>(r, c));
-    CHECK(known.size() > static_cast<size_t>(sd.rows * sd.cols / 4));
-    std::nth_element(known.begin(), known.begin() + static_cast<long>(known.size() * 3 / 4), known.end());
-    CHECK(known[known.size() * 3 / 4] * 0.1 == Approx(749.0).margin(15.0)); // the casing: the farther quarter
+            if (const uint16_t d = sd.at<uint16_t>(r, c)) {
+                ++known;
+                ++by_mm[std::lround(d * 0.1)];
+            }
+    CHECK(known > sd.rows * sd.cols / 4);
+    const auto commonest = std::max_element(by_mm.begin(), by_mm.end(),
+                                            [](const auto& a, const auto& b) { return a.second < b.second; });
+    REQUIRE(commonest != by_mm.end());
+    const double fb = 173.25 * 63.0; // small_camera.yaml's fx, the ZED Mini's baseline
+    INFO("commonest depth " << commonest->first << " mm");
+    CHECK(fb / static_cast<double>(commonest->first) == Approx(fb / 749.0).margin(0.5));
     const Result too_far = run_cli(base + "--roll-deg 5 --out '" + (dir / "too-far").string() + "'", log);
     CHECK(too_far.exit_code != 0);
     CHECK_FALSE(fs::exists(dir / "too-far"));

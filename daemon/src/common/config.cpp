@@ -41,6 +41,7 @@ CameraConfig parse_camera(const YamlMap& y) {
         y.fail("max_depth_mm", "the casing (height_mm " + std::to_string(c.height_mm) +
                                    ") must lie inside [min_depth_mm, max_depth_mm]");
     c.specular_fill_radius_mm = y.number("specular_fill_radius_mm", 0.0, 200.0, c.specular_fill_radius_mm);
+    c.min_texture_dn = y.number("min_texture_dn", 0.0, 50.0, c.min_texture_dn);
     c.grab_timeout_s = y.number("grab_timeout_s", 0.05, 60.0, c.grab_timeout_s);
     c.max_failures = y.integer("max_failures", 1, 100, c.max_failures);
     y.reject_unknown_keys();

@@ -164,6 +164,7 @@ drivers::CameraOptions to_drivers(const CameraConfig& c) {
     o.stereo.max_depth_mm = c.max_depth_mm;
     o.stereo.casing_distance_mm = c.height_mm;
     o.stereo.specular_fill_radius_mm = c.specular_fill_radius_mm;
+    o.stereo.min_texture_dn = c.min_texture_dn;
     o.max_failures = c.max_failures;
     o.depth_unit_mm = c.depth_unit_mm;
     return o;

@@ -56,9 +56,8 @@ ScanSimulator::ScanSimulator(const Config& config, const sim::BedScenario& scena
         cal.left = {c.fx, c.fy, c.cx, c.cy};
         cal.right = cal.left;
         cal.baseline_mm = c.baseline_mm;
-        drivers::StereoOptions options;
-        options.casing_distance_mm = c.height_mm;
-        m_stereo = std::make_shared<const drivers::StereoDepth>(cal, cv::Size(c.width, c.height), options);
+        // The zed backend's own settings, as config gives them.
+        m_stereo = std::make_shared<const drivers::StereoDepth>(cal, cv::Size(c.width, c.height), to_drivers(c).stereo);
     }
 }
 

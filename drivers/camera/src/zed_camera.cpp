@@ -145,7 +145,34 @@ StereoDepth::StereoDepth(const ZedCalibration& c, cv::Size eye, const StereoOpti
     const int max_disparity = static_cast<int>(std::ceil(fb / min_depth_mm));
     m_num_disparities = std::max(16, (max_disparity - m_min_disparity + 15) / 16 * 16);
     m_specular_fill_px = static_cast<int>(std::lround(options.specular_fill_radius_mm * m_fx / options.casing_distance_mm));
+    m_min_texture_dn = options.min_texture_dn;
 }
+
+// SGBM fills a stretch without texture along the rows from its neighbours
+// through the smoothness term: a bin's cross rim, 40 mm up, reads at the
+// casing's depth or the floor's, and in broken pieces at its own, which
+// look like caps. Measured on tuning seed 103 (frames 4, 8 and 12): the RMS
+// horizontal step over 5x5 is 0.4-0.7 levels on a rim's top and 0.8 on
+// the floor (sensor noise), and is under 1.5 on 2 % of the casing and 4 %
+// of cap tops.
+namespace {
+
+void drop_untextured(cv::Mat1f& disparity, const cv::Mat1b& guide, double min_texture_dn) {
+    cv::Mat1f step;
+    cv::Sobel(guide, step, CV_32F, 1, 0, 3, 1.0 / 8.0); // levels per pixel
+    cv::Mat1f energy = step.mul(step);
+    cv::blur(energy, energy, cv::Size(5, 5));
+    const auto floor = static_cast<float>(min_texture_dn * min_texture_dn);
+    for (int y = 0; y < disparity.rows; ++y) {
+        const float* e = energy.ptr<float>(y);
+        float* d = disparity.ptr<float>(y);
+        for (int x = 0; x < disparity.cols; ++x)
+            if (e[x] < floor)
+                d[x] = std::numeric_limits<float>::quiet_NaN();
+    }
+}
+
+} // namespace
 
 cv::Mat depth_image(const cv::Mat1f& depth_mm, double unit_mm) {
     cv::Mat depth(depth_mm.size(), CV_16UC1, cv::Scalar(0));
@@ -200,6 +227,8 @@ StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
         }
     }
     const cv::Mat1b guide = gl(cv::Rect(pad, 0, m_eye.width, m_eye.height));
+    if (m_min_texture_dn > 0)
+        drop_untextured(disparity, guide, m_min_texture_dn);
     if (m_specular_fill_px > 0) {
         SpecularPitOptions pits;
         pits.radius_px = m_specular_fill_px;

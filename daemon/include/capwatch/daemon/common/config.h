@@ -27,6 +27,7 @@ struct CameraConfig {
     int exposure = -1, gain = -1;       // fixed V4L2 values (>= 0); the panel is the only light
     double min_depth_mm = 450.0, max_depth_mm = 1100.0; // the stereo search covers this
     double specular_fill_radius_mm = 15.0; // highlight pits on caps up to twice this wide are refilled; 0: off
+    double min_texture_dn = 1.5;           // a stereo match needs this RMS grey step along the rows; 0: off
     double grab_timeout_s = 2.0;
     int max_failures = 3;               // failed grabs (recovery included) before "camera lost"
 };

@@ -71,6 +71,11 @@ struct StereoOptions {
     double min_depth_mm = 450, max_depth_mm = 1100; // the disparity search covers this
     double casing_distance_mm = 749;                // camera.height_mm: converts the size below to pixels
     double specular_fill_radius_mm = 15;            // highlight pits up to twice this wide are refilled; 0: off
+    // A match needs this much texture along the rows (RMS horizontal grey
+    // step over 5x5, 8-bit levels per pixel): the ZED SDK's texture
+    // confidence. A bin's cross rim is a bright band along the epipolar
+    // lines with nothing to match along them. 0: off.
+    double min_texture_dn = 1.5;
 };
 
 struct CameraOptions {

@@ -66,6 +66,7 @@ private:
     double m_fx = 0, m_fy = 0, m_cx = 0, m_cy = 0, m_baseline_mm = 0;
     int m_min_disparity = 0, m_num_disparities = 16;
     int m_specular_fill_px = 0;
+    double m_min_texture_dn = 0;
 };
 
 // A depth image in `unit_mm` (CV_16UC1, 0 = none) of StereoDepth's depth in

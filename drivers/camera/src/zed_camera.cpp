@@ -205,15 +205,18 @@ StereoDepth::Result StereoDepth::compute(const cv::Mat& sbs) const {
     // an eighth and a quarter of the 8 and 32 OpenCV suggests): caps are
     // smooth, weakly textured domes beside strongly textured casing, and a
     // bigger block or the usual terms let the casing's disparity bleed into
-    // the caps. A low uniqueness ratio keeps the weak caps' matches; a 5x5
-    // median takes out the speckle the weak terms let through.
+    // the caps. A low uniqueness ratio keeps the weak caps' matches; the
+    // guided median below takes out the speckle the weak terms let through.
+    // No plain median on SGBM's output: it mixes the no-match marker
+    // (minDisparity - 1) into its neighbours, and pulled the tops of caps,
+    // where highlights leave such holes, 2.6 mm deep (tuning seed 103,
+    // frames 4, 8, 12: the top 15 % of each cap; 0.4 mm without it).
     const int block = 3;
     const cv::Ptr<cv::StereoSGBM> sgbm =
         cv::StereoSGBM::create(m_min_disparity, m_num_disparities, block, block * block, 8 * block * block, 1, 63, 5,
                                100, 1, cv::StereoSGBM::MODE_SGBM_3WAY);
     cv::Mat disparity16;
     sgbm->compute(gl, gr, disparity16);
-    cv::medianBlur(disparity16, disparity16, 5);
     const cv::Mat d16 = disparity16(cv::Rect(pad, 0, m_eye.width, m_eye.height));
     cv::Mat1f disparity(m_eye, std::numeric_limits<float>::quiet_NaN());
     for (int y = 0; y < m_eye.height; ++y) {

@@ -11,6 +11,7 @@ add_library(capwatch_pipeline STATIC
   src/segment/labels.cpp
   src/segment/unmeasured.cpp
   src/segment/far_side.cpp
+  src/segment/cap_top.cpp
   src/segment/paper.cpp
   src/segment/flood.cpp
   src/segment/temporal.cpp

@@ -55,6 +55,48 @@ TEST_CASE("preprocess fits the casing plane under the caps and homogenises unkno
     CHECK(pre.cap_gray > pre.casing_gray + 60);
 }
 
+TEST_CASE("preprocess's casing plane settles under a dense bed whose cap sides stand in the casing's band", "[segment]") {
+    // Shaded cap sides, clumps and the casing a cap's stereo depth bleeds
+    // over are dark, so background, and stand up to 20 mm high. On a dense
+    // bed they are much of the background, and a fit that stopped after
+    // three passes stayed above the casing (tuning seed 103, stereo depth:
+    // 1.8 mm, and every cap read that much low).
+    SyntheticBed bed;
+    bed.width_mm = 300;
+    bed.height_mm = 300;
+    bed.casing_tilt_x = 0.01;
+    bed.noise_mm = 0.3;
+    for (int row = 0; row < 6; ++row)
+        for (int col = 0; col < 6; ++col)
+            bed.domes.push_back({30.0 + 48.0 * col, 30.0 + 48.0 * row, 34, 26, 9});
+    auto m = render_bed(bed);
+    cv::Mat1b cap_px = m.truth != 0;
+    cv::Mat1b near_cap;
+    cv::dilate(cap_px, near_cap, cv::getStructuringElement(cv::MORPH_ELLIPSE, {13, 13}));
+    cv::Mat1f height = m.height;
+    long raised = 0, casing = 0;
+    for (int y = 0; y < height.rows; ++y)
+        for (int x = 0; x < height.cols; ++x) {
+            if (cap_px(y, x))
+                continue;
+            ++casing;
+            if (near_cap(y, x)) {
+                // 5-20 mm up: inside the first pass's band, outside the last's.
+                height(y, x) += static_cast<float>(5.0 + 15.0 * ((x * 7 + y * 13) % 11) / 10.0);
+                ++raised;
+            }
+        }
+    INFO(raised << " of " << casing << " casing pixels raised");
+    REQUIRE(raised > casing / 3);
+    const Preprocessed pre = preprocess(m.rgb, height, SegmentConfig{});
+    // Where the plane lies over the bed's middle and how it tilts.
+    const double middle = pre.casing_plane[0] + pre.casing_plane[1] * 150 + pre.casing_plane[2] * 150;
+    INFO("plane " << pre.casing_plane[0] << " + " << pre.casing_plane[1] << " x + " << pre.casing_plane[2] << " y");
+    CHECK(std::abs(middle - 0.01 * 150) < 0.2);
+    CHECK(pre.casing_plane[1] == Approx(0.01).margin(0.002));
+    CHECK(std::abs(pre.casing_plane[2]) < 0.002);
+}
+
 TEST_CASE("depth peak markers: one per dome, and the proximity filter joins close peaks", "[segment][rd-guidenet]") {
     SyntheticBed bed;
     bed.domes = {{40, 40, 30, 25, 8}, {120, 50, 44, 32, 12}, {60, 140, 18, 14, 6}, {150, 150, 36, 28, 10}};
@@ -215,6 +257,39 @@ TEST_CASE("measurements are true sizes at any raster resolution", "[segment]") {
         for (const float r : c.outline_radius_mm)
             CHECK(r == Approx(15).margin(0.2 + 0.75 * mm_per_px));
     }
+}
+
+TEST_CASE("cap tops: measured on the smoothed heights, noise does not lift them", "[segment]") {
+    SyntheticBed bed;
+    bed.width_mm = bed.height_mm = 160;
+    bed.noise_mm = 2.0; // per pixel: the raw top percentile takes its upper tail
+    bed.domes = {{40, 40, 36, 28, 10}, {110, 45, 22, 16, 6}, {45, 115, 48, 24, 15}, {115, 115, 30, 31, 9}};
+    const auto m = render_bed(bed);
+    Segmentation seg;
+    seg.labels = m.truth.clone();
+    seg.height = m.height;
+    seg.caps = measure_caps(seg.labels, seg.height, m.raster);
+    REQUIRE(seg.caps.size() == bed.domes.size());
+    const std::vector<CapMeasurement> raw = seg.caps;
+    cv::Mat filled = cv::Mat::zeros(m.height.size(), CV_8U);
+    CHECK(measure_cap_tops(seg, filled, m.raster, SegmentConfig{}) == static_cast<int>(bed.domes.size()));
+    double raw_bias = 0;
+    for (size_t i = 0; i < bed.domes.size(); ++i) {
+        INFO("dome " << i << ": top " << bed.domes[i].top_mm << ", raw " << raw[i].height_mm << ", smoothed "
+                     << seg.caps[i].height_mm);
+        CHECK(seg.caps[i].height_mm == Approx(bed.domes[i].top_mm).margin(0.5));
+        CHECK(seg.caps[i].flatness == Approx(seg.caps[i].height_mm / seg.caps[i].diameter_mm));
+        raw_bias += raw[i].height_mm - bed.domes[i].top_mm;
+    }
+    // The raw 97th percentile takes the noise's upper tail.
+    CHECK(raw_bias / static_cast<double>(bed.domes.size()) > 1.0);
+    // Filled heights do not count: a cap whose top was all filled keeps
+    // its height from the rest.
+    Segmentation off = seg;
+    SegmentConfig none;
+    none.cap_top_smooth_mm = 0;
+    CHECK(measure_cap_tops(off, filled, m.raster, none) == 0);
+    CHECK(off.caps[0].height_mm == seg.caps[0].height_mm);
 }
 
 TEST_CASE("a partly hidden cap is measured whole from its free outline", "[segment]") {

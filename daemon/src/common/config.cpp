@@ -161,6 +161,7 @@ SegmentSettings parse_segment(const YamlMap& y) {
     s.reclaim_grow_mm = y.number("reclaim_grow_mm", 0.0, 20.0, s.reclaim_grow_mm);
     s.max_unmeasured_share = y.number("max_unmeasured_share", 0.0, 1.0, s.max_unmeasured_share);
     s.far_side_loss_share = y.number("far_side_loss_share", 0.0, 1.0, s.far_side_loss_share);
+    s.cap_top_smooth_mm = y.number("cap_top_smooth_mm", 0.0, 50.0, s.cap_top_smooth_mm);
     s.smooth_sigma_mm = y.number("smooth_sigma_mm", 0.1, 20.0, s.smooth_sigma_mm);
     s.edge_distance_weight = y.number("edge_distance_weight", 0.0, 10.0, s.edge_distance_weight);
     s.structure_run_mm = y.number("structure_run_mm", 10.0, 10000.0, s.structure_run_mm);

@@ -57,6 +57,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.reclaim_grow_mm = s.reclaim_grow_mm;
     c.max_unmeasured_share = s.max_unmeasured_share;
     c.far_side_loss_share = s.far_side_loss_share;
+    c.cap_top_smooth_mm = s.cap_top_smooth_mm;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;

@@ -79,9 +79,11 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     pipeline::drop_unmeasured(out.segmentation, out.mosaic.height_mm, out.mosaic.filled, segment_config);
     // Ours, on the orthographic mosaic: the paper's method is scored as it was.
     if (out.mosaic.method == pipeline::StitchMethod::Orthographic &&
-        segment_config.method == pipeline::SegmentMethod::Watershed)
+        segment_config.method == pipeline::SegmentMethod::Watershed) {
+        pipeline::measure_cap_tops(out.segmentation, out.mosaic.filled, out.mosaic.raster, segment_config);
         pipeline::refit_far_sides(out.segmentation, view_of(out.mosaic, camera, config.camera.baseline_mm),
                                   segment_config);
+    }
     const double segment_ms = ms_since(t_segment);
 
     const auto t_track = Clock::now();

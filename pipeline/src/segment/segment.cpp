@@ -71,13 +71,18 @@ Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const Segm
                 bg.push_back(h[x]);
     }
     const double level = median_of(bg);
-    // Least squares, then twice more on the pixels near the last fit: the
-    // background also holds shaded cap sides, clumps and rims, which would
-    // lift a single fit by millimetres.
+    // Least squares, then again on the pixels near the last fit, the band
+    // narrowing to 3 mm, until the plane settles: the background also holds
+    // shaded cap sides, clumps and rims, which lift the first fit by
+    // millimetres. Three passes did not settle it on stereo depth (tuning
+    // seed 103: the plane stayed 1.8 mm high and 2.4 mm tilted across the
+    // bed, and every cap read that much low); it takes five or six.
     cv::Vec3d plane(level, 0, 0);
     double band = config.casing_band_mm;
     bool fitted = false;
-    for (int pass = 0; pass < 3; ++pass, band = 3.0) {
+    constexpr double kFinalBandMm = 3.0, kSettledMm = 0.01;
+    constexpr int kMaxPasses = 12;
+    for (int pass = 0; pass < kMaxPasses; ++pass) {
         double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, sh = 0, sxh = 0, syh = 0;
         for (int y = 0; y < size.height; y += kStep) {
             const float* hr = height_mm.ptr<float>(y);
@@ -102,9 +107,18 @@ Preprocessed preprocess(const cv::Mat& rgb, const cv::Mat& height_mm, const Segm
         const cv::Matx33d ata(n, sx, sy, sx, sxx, sxy, sy, sxy, syy);
         if (n < 50 || cv::determinant(ata) <= 1e-9)
             break;
+        const cv::Vec3d last = plane;
         cv::solve(ata, cv::Vec3d(sh, sxh, syh), plane, cv::DECOMP_CHOLESKY);
         pre.casing_samples = static_cast<int>(n);
         fitted = true;
+        // The largest change of the plane over the mosaic's corners.
+        double moved = 0;
+        for (const double cx : {0.0, static_cast<double>(size.width)})
+            for (const double cy : {0.0, static_cast<double>(size.height)})
+                moved = std::max(moved, std::abs((plane - last).dot(cv::Vec3d(1.0, cx, cy))));
+        if (band <= kFinalBandMm && moved < kSettledMm)
+            break;
+        band = std::max(kFinalBandMm, band / 2.5);
     }
     if (fitted) {
         pre.casing_plane = plane;

@@ -57,6 +57,8 @@ struct SegmentConfig {
                                          //   (0: no refit). Measured, not derived: the x errors of
                                          //   4204 caps, tuning seeds 101-103, fit 0.106 (0.111 on
                                          //   free caps, 0.101 in clusters)
+    double cap_top_smooth_mm = 5.0;      // measure_cap_tops(): heights are averaged over this box before
+                                         //   the top is taken (0: the raw 97th percentile stands)
 
     // --- RD-GuideNet (the paper's values converted at its 0.925 px/mm) ---
     double peak_window_mm = 5.4;         // Gaussian-weighted 5x5 px window ...
@@ -294,6 +296,15 @@ struct ViewGeometry {
 // takes ~D s of a disc's area). Run it last: it changes measurements, not
 // labels. Returns the number of caps moved.
 int refit_far_sides(Segmentation& seg, const ViewGeometry& view, const SegmentConfig& config);
+
+// Each cap's height becomes the 97th percentile of its measured (not
+// `filled`) heights averaged over a `cap_top_smooth_mm` box. measure_caps()
+// takes it of the raw heights, which noise lifts: the top 3 % of a noisy
+// top are its noise's upper tail (on synthetic depth, 0.76 mm high on
+// tuning seed 102), where a smooth stereo surface has none. Run it before
+// refit_far_sides() (which scales with height). Returns the number of caps
+// measured.
+int measure_cap_tops(Segmentation& seg, const cv::Mat& filled, const Raster& raster, const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

@@ -112,6 +112,7 @@ struct SegmentSettings {
     double reclaim_grow_mm = 2.0;
     double max_unmeasured_share = 0.5;
     double far_side_loss_share = 0.106;
+    double cap_top_smooth_mm = 5.0;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

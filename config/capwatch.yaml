@@ -111,9 +111,9 @@ segment:
   max_unmeasured_share: 0.5  # an instance with more of its cells unmeasured (no depth, or filled
                              #   in from neighbours) stands on missing depth: not a cap
   far_side_loss_share: 0.106   # a cap side seen obliquely loses this x its height x the view's tangent
-  cap_top_smooth_mm: 5.0      # a cap's top is taken on heights averaged over this box (noise lifts the raw top)
                                #   of outline to the stereo's occlusion; centre and diameter make it up
                                #   (0: off). Fitted on simulator seeds 101-103; measure it on a new depth engine
+  cap_top_smooth_mm: 5.0      # a cap's top is taken on heights averaged over this box (noise lifts the raw top)
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls
   min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap

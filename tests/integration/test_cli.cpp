@@ -1,6 +1,7 @@
 // The `capwatch` binary run as a user runs it, in its own process, on a
 // small simulated camera (a quarter of the ZED's resolution, same field of
 // view) so each case takes about a second.
+#include "capwatch/daemon/common/config.h"
 #include "small_rig.h"
 #include "temp_dir.h"
 
@@ -140,7 +141,8 @@ TEST_CASE("capwatch simulate's scenario knobs reach the bed", "[cli]") {
     const auto commonest = std::max_element(by_mm.begin(), by_mm.end(),
                                             [](const auto& a, const auto& b) { return a.second < b.second; });
     REQUIRE(commonest != by_mm.end());
-    const double fb = 173.25 * 63.0; // small_camera.yaml's fx, the ZED Mini's baseline
+    const auto small = capwatch::app::parse_config(small_camera_yaml(), "small_camera.yaml").camera;
+    const double fb = small.fx * small.baseline_mm;
     INFO("commonest depth " << commonest->first << " mm");
     CHECK(fb / static_cast<double>(commonest->first) == Approx(fb / 749.0).margin(0.5));
     const Result too_far = run_cli(base + "--roll-deg 5 --out '" + (dir / "too-far").string() + "'", log);

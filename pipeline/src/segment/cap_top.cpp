@@ -48,10 +48,8 @@ int measure_cap_tops(Segmentation& seg, const cv::Mat& filled, const Raster& ras
                     smoothed.push_back(value(y, x) / weight(y, x));
         if (smoothed.size() < 12)
             continue;
-        const auto top = smoothed.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(smoothed.size() - 1));
-        std::nth_element(smoothed.begin(), top, smoothed.end());
-        m.height_mm = *top;
-        m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+        m.height_mm = cap_top_of(smoothed);
+        m.flatness = flatness_of(m);
         ++measured;
     }
     return measured;

@@ -34,7 +34,7 @@ int refit_far_sides(Segmentation& seg, const ViewGeometry& view, const SegmentCo
             continue;
         m.x_mm -= 0.5 * (loss_minus_x - loss_plus_x);
         m.diameter_mm += 2.0 / kPi * (loss_minus_x + loss_plus_x);
-        m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+        m.flatness = flatness_of(m);
         ++moved;
     }
     return moved;

@@ -30,6 +30,19 @@ inline double median_of(std::vector<float>& v) {
     return *mid;
 }
 
+// A cap's height from its pixels' heights: a robust top percentile, not
+// the noisiest pixel. `v` is reordered; empty gives 0.
+inline double cap_top_of(std::vector<float>& v) {
+    if (v.empty())
+        return 0.0;
+    const auto top = v.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(v.size() - 1));
+    std::nth_element(v.begin(), top, v.end());
+    return *top;
+}
+
+// Height over diameter, the paper's maturity cue: after either changes.
+inline double flatness_of(const CapMeasurement& m) { return m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0; }
+
 // --- priority flood ----------------------------------------------------------
 //
 // Hand-written: cv::watershed takes 8-bit 3-channel images only, leaves -1

@@ -118,10 +118,7 @@ CapMeasurement measure_one(const cv::Mat1i& labels, const cv::Mat1f& height, con
     m.visible_diameter_mm = 2.0 * std::sqrt(m.area_mm2 / kPi);
     m.hidden_share = edge_total ? static_cast<double>(edge_hidden) / edge_total : 0.0;
 
-    // Height: a robust top percentile, not the noisiest pixel.
-    const auto top = heights.begin() + static_cast<std::ptrdiff_t>(0.97 * static_cast<double>(heights.size() - 1));
-    std::nth_element(heights.begin(), top, heights.end());
-    m.height_mm = *top;
+    m.height_mm = cap_top_of(heights);
     m.outline_height_mm = median_of(edge_heights);
 
     // Feret from the hull of the outline pixels (their outer corners:
@@ -161,7 +158,7 @@ CapMeasurement measure_one(const cv::Mat1i& labels, const cv::Mat1f& height, con
             m.y_mm = raster.y_of(e.center.y);
         }
     }
-    m.flatness = m.diameter_mm > 0 ? m.height_mm / m.diameter_mm : 0.0;
+    m.flatness = flatness_of(m);
     m.outline_radius_mm = sector_radii(outline, m, raster);
     return m;
 }

@@ -62,6 +62,10 @@ stitch:
                                #   (0.03-0.06 %): the reported rail is kept
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
+  bin_width_mm: 571.5      # the bins' outer width across the rail, rim to rim, measured at install
+                           #   (0: not known): pins the scale, which the depth, the height and the
+                           #   rail cannot split among themselves (the simulator's bins: 571.5)
+  bin_width_sigma_mm: 0.5  # ... how well it is known
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

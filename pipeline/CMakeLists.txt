@@ -6,7 +6,7 @@ add_library(capwatch_pipeline STATIC
   src/stitch/match.cpp
   src/stitch/masked_match.cpp
   src/stitch/rig.cpp
-  src/stitch/yaw.cpp
+  src/stitch/rims.cpp
   src/segment/segment.cpp
   src/segment/labels.cpp
   src/segment/unmeasured.cpp

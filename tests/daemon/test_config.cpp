@@ -45,6 +45,8 @@ TEST_CASE("The Jetson deployment config is valid", "[config]") {
     CHECK(c.camera.exposure == 300);
     CHECK(c.camera.specular_fill_radius_mm == Approx(15.0));
     CHECK(c.camera.min_texture_dn == Approx(1.5));
+    CHECK(c.stitch.bin_width_mm == 0.0); // a farm's bins are measured at install
+    CHECK(default_config().stitch.bin_width_mm == Approx(571.5)); // the simulator's
     CHECK(c.light.backend == "gpio");
     CHECK(c.storage.state_dir == "/var/lib/capwatch");
     CHECK(c.rail.home_each_scan);
@@ -79,6 +81,10 @@ TEST_CASE("Config errors name the file, line, key path and expectation", "[confi
                       Contains("camera.specular_fill_radius_mm") && Contains("[0, 200]"));
     CHECK_THROWS_WITH(parse_config("camera:\n  min_texture_dn: 80\n", "t.yaml"),
                       Contains("camera.min_texture_dn") && Contains("[0, 50]"));
+    CHECK_THROWS_WITH(parse_config("stitch:\n  bin_width_mm: -571.5\n", "w.yaml"),
+                      Contains("stitch.bin_width_mm") && Contains("[0, 5000]"));
+    CHECK_THROWS_WITH(parse_config("stitch:\n  bin_width_sigma_mm: 0\n", "x.yaml"),
+                      Contains("stitch.bin_width_sigma_mm"));
     CHECK_THROWS_WITH(parse_config("camera:\n  max_depth_mm: 700\n", "l.yaml"),
                       Contains("camera.max_depth_mm") && Contains("must lie inside"));
     CHECK_THROWS_WITH(parse_config("colour: blue\n", "j.yaml"), Contains("colour: unknown key"));

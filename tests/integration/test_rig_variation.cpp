@@ -2,7 +2,7 @@
 // drifting, with a long rail or a biased depth. Each variation is checked
 // with the rig solve on (it must find the variation and keep the mosaic
 // true) and off (the same figure must fail, so the test proves the solve).
-// Seeds 301-306, 308 and 309 are the tests' own: not the generalisation suite's held-out
+// Seeds 301-306 and 308-310 are the tests' own: not the generalisation suite's held-out
 // seeds, and not the ones the solve was tuned on.
 //
 #include "capwatch/daemon/common/config.h"
@@ -112,6 +112,11 @@ TEST_CASE("A yawed camera: the solve reads the yaw off the rims and the mosaic i
     CHECK(std::abs(on.rig.yaw_deg - 0.5) < 4.0 * on.rig.yaw_sd_deg);
     // The drift is told apart from the yaw: 0.5 deg alone would read as 8.7 mm/m.
     CHECK(on.rig.drift_mm_per_m == Approx(2.0).margin(1.5));
+    // Slanted by the yaw, the rims' edges fall at every phase of a pixel:
+    // the width is read to tenths of a millimetre, and its error says so.
+    CHECK(on.rig.bin_width_mm == Approx(571.5).margin(0.3));
+    CHECK(on.rig.bin_width_sd_mm < 0.25);
+    CHECK(std::abs(on.rig.bin_width_mm - 571.5) < 4.0 * on.rig.bin_width_sd_mm);
     CHECK(on.worst_position_error_mm < 1.2);
     CHECK(on.median_cap_error_mm < 1.2);
     // Without the yaw the stops run off on the drift's line, and the bed is
@@ -169,8 +174,46 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     CHECK(on.rig.plane_rms_mm < 2.0);
     CHECK(on.rig.step_rms_mm < 0.1);
     CHECK(on.worst_position_error_mm < 1.0);
+    // Rims square to the rows in every frame: a point-sampled image places
+    // their edges only to the pixel, and the width's standard error says so
+    // (a third of a pixel or more, against a tenth where the edges slant).
+    CHECK(on.rig.bin_width_mm == Approx(571.5).margin(1.0));
+    CHECK(on.rig.bin_width_sd_mm > 0.3);
 }
 
+
+// The depth, the reported height and the rail cannot tell a bigger world
+// from a nearer one: with all three off, the solve splits the scale by
+// their sigmas, and the height (the tightest) keeps most of its error. The
+// bins' width, known at install, is the length that breaks the tie.
+TEST_CASE("Scale off three ways (height and depth and rail): the bins' known width pins it", "[sim][slow][rig]") {
+    app::Config config = rig_config(310);
+    config.simulator.rig.height_error_mm = 1.5;
+    config.simulator.rig.rail_scale_error = 0.003;
+    config.simulator.rig.depth_scale_error = 0.005;
+    config.simulator.rig.yaw_deg = 0.3;
+    config.simulator.rig.pitch_deg = 0.5;
+    REQUIRE(config.stitch.bin_width_mm == Approx(571.5)); // the simulator's bins, as sim.yaml says
+    const double true_height = config.camera.height_mm + 1.5;
+    const Result on = stitch_rig(config, true);
+    config.stitch.bin_width_mm = 0.0;
+    const Result off = stitch_rig(config, true);
+    REQUIRE(on.rig.solved);
+    REQUIRE(off.rig.solved);
+    // Unknown, the height stays near the reported one (1.4 mm low) and the
+    // rail's scale is read short by as much: it stays at 1, and the far
+    // stops are 2.8 mm short.
+    CHECK(std::abs(off.rig.height_mm - true_height) > 1.0);
+    CHECK(off.worst_position_error_mm > 2.0);
+    // Known to 0.5 mm, the width weighs about twice the height's 1 mm: the
+    // solve goes two thirds of the way (measured 0.33 mm low), the rail
+    // follows, and the far stops come within 1.3 mm.
+    CHECK(on.rig.bin_width_mm == Approx(571.5).margin(0.6));
+    CHECK(on.rig.bin_width_sd_mm > 0.0);
+    CHECK(std::abs(on.rig.height_mm - true_height) < 0.5 * std::abs(off.rig.height_mm - true_height));
+    CHECK(std::abs(on.rig.rail_scale - 1.003) < 0.5 * std::abs(off.rig.rail_scale - 1.003));
+    CHECK(on.worst_position_error_mm < off.worst_position_error_mm - 1.0);
+}
 
 // The measurement the rail's scale and the drift are solved from: each
 // matched step against the true step. Strips matched on everything in

@@ -93,6 +93,84 @@ TEST_CASE("A scan whose casing plane disagrees with the last scan's carries the 
     CHECK(alone.rig.casing_distance_mm == Approx(749.0 * 1.02).margin(0.2));
 }
 
+namespace {
+
+// Frames of one bin seen from straight above: the floor 300 mm below the
+// casing, the side rims' 10 mm tops 40 mm above it, `outer_mm` apart
+// outside, their outer edges slanting by `slant_px_per_row`. The image is
+// area-sampled across the rims' edges (a real sensor's pixels integrate
+// their area) or point-sampled (the simulator's rasterizer).
+std::vector<Frame> bin_frames(const PinholeCamera& cam, double outer_mm, double slant_px_per_row, bool area_sampled,
+                              int count = 4) {
+    constexpr double kCasingMm = 749.0, kRimTopMm = kCasingMm - 40.0, kFloorMm = kCasingMm + 300.0;
+    std::vector<Frame> frames;
+    for (int i = 0; i < count; ++i) {
+        Frame f;
+        f.rail_mm = 60.0 * i;
+        f.rgb.create(cam.height, cam.width, CV_8UC3);
+        f.depth.create(cam.height, cam.width, CV_16UC1);
+        const double shift_px = 0.37 * i; // the carriage's drift moves the bin across the frames
+        for (int v = 0; v < cam.height; ++v) {
+            const double slant = slant_px_per_row * (v - cam.cy) + shift_px;
+            const double outer[2] = {cam.cx - 0.5 * outer_mm * cam.fx / kRimTopMm + slant,
+                                     cam.cx + 0.5 * outer_mm * cam.fx / kRimTopMm + slant};
+            const double rim_px = 10.0 * cam.fx / kRimTopMm;
+            for (int u = 0; u < cam.width; ++u) {
+                // The share of the pixel [u - 0.5, u + 0.5] on a rim top.
+                const auto covered = [&](double a, double b) {
+                    if (!area_sampled)
+                        return u >= a && u < b ? 1.0 : 0.0;
+                    return std::clamp(std::min(b, u + 0.5) - std::max(a, u - 0.5), 0.0, 1.0);
+                };
+                const double on_rim = covered(outer[0], outer[0] + rim_px) + covered(outer[1] - rim_px, outer[1]);
+                const double on_floor = covered(-1e9, outer[0]) + covered(outer[1], 1e9);
+                const bool outside = u < outer[0] || u >= outer[1];
+                const double lum = 200.0 * on_rim + 50.0 * on_floor + 110.0 * (1.0 - on_rim - on_floor); // casing inside
+                f.rgb.at<cv::Vec3b>(v, u) = cv::Vec3b::all(cv::saturate_cast<uint8_t>(lum));
+                const double z = on_rim >= 0.5 || (u >= outer[0] && u < outer[0] + rim_px) ||
+                                         (u >= outer[1] - rim_px && u < outer[1])
+                                     ? kRimTopMm
+                                     : outside ? kFloorMm : kCasingMm;
+                f.depth.at<uint16_t>(v, u) = static_cast<uint16_t>(std::lround(z / cam.depth_unit_mm));
+            }
+        }
+        frames.push_back(std::move(f));
+    }
+    return frames;
+}
+
+} // namespace
+
+// The one length that pins the rig's scale (stitch.bin_width_mm).
+TEST_CASE("The bins' width is read from the rims' edges to a fraction of a pixel", "[pipeline][rig]") {
+    const PinholeCamera cam; // the ZED's 1280 x 720 (a rim top is ~10 px wide)
+    const double px_mm = 709.0 / cam.fx;
+    // Slanting edges fall at every phase of a pixel: read to a tenth of
+    // one, and the standard error says so.
+    const BinWidthFit slanted = measure_bin_width(bin_frames(cam, 571.5, 0.004, true), cam, 749.0);
+    REQUIRE(slanted.ok);
+    CHECK(slanted.frames_used == 4);
+    CHECK(slanted.width_mm == Approx(571.5).margin(0.1 * px_mm));
+    CHECK(slanted.sd_mm < 0.2 * px_mm);
+    // Square to the rows and point-sampled, an edge is placed only to the
+    // pixel: the width is off by up to one, and the standard error grows to
+    // take it in.
+    const BinWidthFit square = measure_bin_width(bin_frames(cam, 571.5, 0.0, false), cam, 749.0);
+    REQUIRE(square.ok);
+    CHECK(square.sd_mm > 0.3 * px_mm);
+    CHECK(std::abs(square.width_mm - 571.5) < 1.0 * px_mm);
+    CHECK(std::abs(square.width_mm - 571.5) < 3.0 * square.sd_mm);
+    // A wider bin reads wider by as much.
+    const BinWidthFit wide = measure_bin_width(bin_frames(cam, 600.0, 0.004, true), cam, 749.0);
+    REQUIRE(wide.ok);
+    CHECK(wide.width_mm - slanted.width_mm == Approx(28.5).margin(0.2 * px_mm));
+    // No rims in view: refused, and said why.
+    std::vector<Frame> bare = tilted_plane_frames(cam, cv::Matx33d::eye(), 749.0, 4);
+    const BinWidthFit none = measure_bin_width(bare, cam, 749.0);
+    CHECK_FALSE(none.ok);
+    CHECK_THAT(none.note, Catch::Matchers::Contains("too few frames"));
+}
+
 TEST_CASE("The rig gate names what is out of bounds", "[pipeline][rig]") {
     RigSolve ok;
     ok.solved = true;
@@ -106,6 +184,12 @@ TEST_CASE("The rig gate names what is out of bounds", "[pipeline][rig]") {
     knocked.roll_deg = 0.5;
     CHECK_THAT(rig_concern(knocked, &ok), Catch::Matchers::Contains("tilt moved 0.50 deg"));
     CHECK(rig_concern(knocked, nullptr).empty());
+    RigSolve misread = ok; // a height 8 mm off, or the wrong bins set
+    misread.bin_width_mm = 573.6;
+    misread.bin_width_residual_mm = 2.1;
+    CHECK_THAT(rig_concern(misread, nullptr), Catch::Matchers::Contains("the bins read 573.6 mm wide, +2.1 mm"));
+    misread.bin_width_residual_mm = 0.4;
+    CHECK(rig_concern(misread, nullptr).empty());
     RigSolve unsolved;
     unsolved.note = "too little depth";
     CHECK_THAT(rig_concern(unsolved, &ok), Catch::Matchers::Contains("not solved: too little depth"));

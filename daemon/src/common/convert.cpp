@@ -39,6 +39,8 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.rail_scale_sigma = s.rail_scale_sigma;
     c.solve_rail_scale = s.solve_rail_scale;
     c.solve_yaw = s.solve_yaw;
+    c.bin_width_mm = s.bin_width_mm;
+    c.bin_width_sigma_mm = s.bin_width_sigma_mm;
     c.rail_scale_min_error = s.rail_scale_min_error;
     c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
     c.drift_carry_sigma_mm_per_m = s.drift_carry_sigma_mm_per_m;

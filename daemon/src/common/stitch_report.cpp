@@ -39,6 +39,11 @@ nlohmann::ordered_json rig_json(const pipeline::RigSolve& rig) {
     j["depth_scale"] = rig.depth_scale;
     j["rail_scale"] = rig.rail_scale;
     j["drift_mm_per_m"] = rig.drift_mm_per_m;
+    if (rig.bin_width_mm > 0.0) {
+        j["bin_width_mm"] = rig.bin_width_mm;
+        j["bin_width_sd_mm"] = rig.bin_width_sd_mm;
+        j["bin_width_residual_mm"] = rig.bin_width_residual_mm;
+    }
     j["residuals"] = {{"plane_rms_mm", rig.plane_rms_mm},
                       {"plane_samples", rig.plane_samples},
                       {"step_rms_mm", rig.step_rms_mm},

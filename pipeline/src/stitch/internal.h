@@ -7,6 +7,7 @@
 
 #include <opencv2/core.hpp>
 
+#include <algorithm>
 #include <cstdint>
 #include <limits>
 #include <span>
@@ -15,6 +16,14 @@
 namespace capwatch::pipeline::detail {
 
 inline constexpr float kUnknown = std::numeric_limits<float>::quiet_NaN();
+
+inline double median_of(std::vector<double> v) {
+    if (v.empty())
+        return 0.0;
+    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    return *mid;
+}
 
 void validate_frames(std::span<const Frame> frames, const PinholeCamera& camera);
 

@@ -184,6 +184,12 @@ std::string rig_concern(const RigSolve& rig, const RigSolve* previous, const Rig
                       gate.max_step_rms_mm);
         add(buf);
     }
+    if (std::abs(rig.bin_width_residual_mm) > gate.max_bin_width_residual_mm) {
+        std::snprintf(buf, sizeof buf, "the bins read %.1f mm wide, %+.1f mm from the known width (bound %.1f): "
+                      "camera.height_mm or stitch.bin_width_mm is off", rig.bin_width_mm, rig.bin_width_residual_mm,
+                      gate.max_bin_width_residual_mm);
+        add(buf);
+    }
     if (previous && previous->solved && !rig.carried) {
         const double tilt = std::max(std::abs(rig.roll_deg - previous->roll_deg), std::abs(rig.pitch_deg - previous->pitch_deg));
         if (tilt > gate.max_tilt_change_deg) {

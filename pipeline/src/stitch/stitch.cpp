@@ -239,15 +239,23 @@ namespace {
 // (measured with the plane's scale) against the rail's are depth scale plus
 // rail scale error. With each unknown's sigma as its prior, the most likely
 // depth scale is the weighted mean below. The matched steps are rescaled to
-// it, and the camera's height follows from the casing's depth.
-void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& step_x, std::vector<double>& step_y,
-                 std::span<const uint8_t> use, std::span<const double> rail, const PinholeCamera& camera,
-                 const StitchConfig& cfg) {
+// it, and the camera's height follows from the casing's depth. The bins'
+// width, measured at the plane's scale, is a third: a world read x too
+// small means a depth scale x larger.
+void solve_scale(RigSolve& rig, double plane_log_scale, const BinWidthFit& width, std::vector<double>& step_x,
+                 std::vector<double>& step_y, std::span<const uint8_t> use, std::span<const double> rail,
+                 const PinholeCamera& camera, const StitchConfig& cfg) {
     rig.pairs_used = static_cast<int>(std::count(use.begin(), use.end(), uint8_t{1}));
     const double wa = 1.0 / (cfg.depth_scale_sigma * cfg.depth_scale_sigma);
     const double sb = cfg.height_sigma_mm / camera.height_mm;
     const double wb = 1.0 / (sb * sb);
     double num = wb * plane_log_scale, den = wa + wb;
+    if (width.ok && cfg.bin_width_mm > 0.0) {
+        const double known = cfg.bin_width_sigma_mm / cfg.bin_width_mm, read = width.sd_mm / width.width_mm;
+        const double ww = 1.0 / (known * known + read * read);
+        num += ww * (plane_log_scale + std::log(width.width_mm / cfg.bin_width_mm));
+        den += ww;
+    }
     if (rig.pairs_used >= 2) {
         // The rail's scale against the steps: the slope of the positions
         // with the slope all but free. Each stop's rail error enters it
@@ -267,6 +275,12 @@ void solve_scale(RigSolve& rig, double plane_log_scale, std::vector<double>& ste
     rig.depth_scale = std::exp(log_scale);
     rig.height_mm = rig.casing_distance_mm / rig.depth_scale;
     const double gain = std::exp(plane_log_scale - log_scale);
+    if (width.ok) {
+        rig.bin_width_mm = width.width_mm * gain;
+        rig.bin_width_sd_mm = width.sd_mm * gain;
+        if (cfg.bin_width_mm > 0.0)
+            rig.bin_width_residual_mm = rig.bin_width_mm - cfg.bin_width_mm;
+    }
     for (size_t i = 0; i < step_x.size(); ++i) {
         step_x[i] *= gain;
         step_y[i] *= gain;
@@ -307,19 +321,15 @@ SuspectSteps suspect_steps(std::span<const double> step_x, std::span<const doubl
         }
     if (value[0].size() < kMinSteps)
         return out;
-    const auto median = [](std::vector<double> v) {
-        std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-        return v[v.size() / 2];
-    };
     std::array<double, 2> centre{}, bound{};
     for (size_t a = 0; a < 2; ++a) {
-        centre[a] = median(value[a]);
+        centre[a] = median_of(value[a]);
         std::vector<double> spread;
         for (const double d : value[a])
             spread.push_back(std::abs(d - centre[a]));
-        bound[a] = std::max(kMinStrayMm, kStrayScatters * 1.4826 * median(spread));
+        bound[a] = std::max(kMinStrayMm, kStrayScatters * 1.4826 * median_of(spread));
     }
-    const double low_score = median(value[2]) - kLowScore;
+    const double low_score = median_of(value[2]) - kLowScore;
     out.centre_mm = {centre[0], centre[1]};
     out.bound_mm = {bound[0], bound[1]};
     for (size_t i = 0; i < use.size(); ++i) {
@@ -527,7 +537,12 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
     }
     std::vector<double> xs, ys;
     if (rig.solved) {
-        solve_scale(rig, plane_log_scale, step_x, step_y, use, rep_y, camera, config);
+        // (Measured even where the width is not known: stitch.json shows it,
+        // to be checked against a tape.)
+        const BinWidthFit width = measure_bin_width(frames, cam, rig.casing_distance_mm);
+        if (!width.ok && config.bin_width_mm > 0.0)
+            rig.note += std::string(rig.note.empty() ? "" : "; ") + width.note + ": the scale rests on the height";
+        solve_scale(rig, plane_log_scale, width, step_x, step_y, use, rep_y, camera, config);
         cam.depth_scale = rig.depth_scale;
         cam.height_mm = rig.height_mm;
         // Across the bed the positions lie on the drift's line, along it on

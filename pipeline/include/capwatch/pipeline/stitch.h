@@ -86,6 +86,10 @@ struct StitchConfig {
     double rail_scale_min_error = 0.001; // ... but a scale within this of the reported one is the
                                          //   matched steps' own bias (0.03-0.06 % short on tuning
                                          //   seeds 101-103), and the reported rail is kept
+    double bin_width_mm = 0.0;           // the bins' outer width across the rail, rim to rim, measured
+                                         //   at install: pins the scale, which the height, depth and rail
+                                         //   cannot split among themselves (0: not known)
+    double bin_width_sigma_mm = 0.5;     // ... how well it is known
     bool solve_yaw = true;               // the camera's yaw from the bins' long rims (off, or no rims
                                          //   in view: the last scan's yaw, else none)
     double drift_sigma_mm_per_m = 10.0;  // the carriage's drift across the bed, per metre of rail
@@ -96,7 +100,8 @@ struct StitchConfig {
 // What the rig solve found. Scale has three references that can each be off
 // (the depth, the reported height, the rail) and only two measurements (the
 // casing's depth, the matched steps against the rail's): the depth scale is
-// the most likely split given the sigmas above. Yaw and drift look alike
+// the most likely split given the sigmas above, and given the bins' width
+// where it is known (a third measurement, which breaks the tie). Yaw and drift look alike
 // from the frames; the solve takes all of it as drift.
 struct RigSolve {
     bool solved = false;            // false: the rig as reported (turned off, or too little casing)
@@ -111,6 +116,9 @@ struct RigSolve {
     double depth_scale = 1.0;       // reported depth / true depth
     double rail_scale = 1.0;        // true travel / reported travel (1: not solved, solve_rail_scale)
     double drift_mm_per_m = 0.0;    // camera x per metre of rail
+    double bin_width_mm = 0.0;      // the bins' width across the rail at the solved scale (0: not read)
+    double bin_width_sd_mm = 0.0;   // ... its standard error, from the frames' scatter
+    double bin_width_residual_mm = 0.0; // ... minus stitch.bin_width_mm (0: that not known)
     double plane_rms_mm = 0.0;      // the casing samples about their plane
     int plane_samples = 0;
     double step_rms_mm = 0.0;       // matched steps about the solved positions (RMS of x and y)
@@ -129,6 +137,8 @@ struct RigGate {
     double max_yaw_change_deg = 0.1;     // ... the yaw (~1.7 mm at the far end of a 1 m rail)
     double max_depth_scale_change = 0.002;
     double max_drift_change_mm_per_m = 3.0; // one scan's drift is noisy: 0.2-2.0 mm/m on tuning seeds 102, 105
+    double max_bin_width_residual_mm = 1.5; // the solved width against the known one: the reported height and
+                                            //   the width disagree (~6 mm of height, or the wrong width set)
 };
 
 // Empty when this scan's solve is within the gate (and near `previous`,
@@ -232,6 +242,20 @@ struct YawFit {
     std::string note;
 };
 YawFit fit_yaw_from_rims(std::span<const Frame> frames, const PinholeCamera& camera, double casing_depth_mm);
+
+// The bins' outer width across the rail, from every frame that sees both
+// side rims: each row's outer top edges, found in the depth and placed to a
+// fraction of a pixel in the image, set on the bed at the rim top's depth
+// through `camera` (its tilt and depth scale). The one length that pins the
+// rig's scale. Not ok with fewer than 3 frames of 20 such rows.
+struct BinWidthFit {
+    bool ok = false;
+    double width_mm = 0.0;  // median of the frames' medians
+    double sd_mm = 0.0;     // its standard error
+    int frames_used = 0, rows = 0;
+    std::string note;
+};
+BinWidthFit measure_bin_width(std::span<const Frame> frames, const PinholeCamera& camera, double casing_depth_mm);
 
 // Whether the depth at frame pixel (u, v) is likely foreground fattening:
 // the pixel lies on the near side of a depth step (within `guard_px` of a

@@ -96,6 +96,11 @@ stitch:
                                #   (0.03-0.06 %): the reported rail is kept
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
+  bin_width_mm: 0.0        # the bins' outer width across the rail, rim to rim, measured with a
+                           #   steel rule at install (0: not known). The depth, the height and the
+                           #   rail cannot tell a bigger world from a nearer one; this length can.
+                           #   stitch.json's rig.bin_width_mm shows what each scan reads
+  bin_width_sigma_mm: 0.5  # ... how well it is known
   drift_sigma_mm_per_m: 10.0
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

@@ -60,6 +60,8 @@ stitch:
                            #   the reported positions)
   rail_scale_min_error: 0.001  # ... but a scale within this of 1 is the matched steps' own bias
                                #   (0.03-0.06 %): the reported rail is kept
+  rail_scale_carry_sigma: 0.0002  # ... given the previous scan's reading (it is carried scan to scan:
+                                  #   one scan reads it to ~0.04 %)
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
   bin_width_mm: 571.5      # the bins' outer width across the rail, rim to rim, measured at install

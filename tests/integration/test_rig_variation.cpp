@@ -27,7 +27,7 @@ struct Result {
     double casing_height_share = 0;
 };
 
-Result stitch_rig(const app::Config& config, bool self_calibrate) {
+Result stitch_rig(const app::Config& config, bool self_calibrate, const pipeline::RigSolve* previous = nullptr) {
     const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
     const app::SimulatedScan scan = sim.scan(1, 30.0, 0);
     const auto info = app::capture_info(config, "");
@@ -37,7 +37,7 @@ Result stitch_rig(const app::Config& config, bool self_calibrate) {
         frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
     pipeline::StitchConfig cfg = app::to_pipeline(config.stitch);
     cfg.self_calibrate = self_calibrate;
-    const pipeline::Mosaic m = pipeline::stitch(frames, camera, app::to_pipeline(info.bed), cfg);
+    const pipeline::Mosaic m = pipeline::stitch(frames, camera, app::to_pipeline(info.bed), cfg, previous);
     const app::StitchAccuracy acc = app::check_stitch(sim.model(), scan, m, camera);
     Result r;
     r.rig = m.rig;
@@ -134,7 +134,16 @@ TEST_CASE("A rail 0.4 % long: with its scale solved the far end follows", "[sim]
     const Result on = stitch_rig(config, true);
     REQUIRE(on.rig.solved);
     CHECK(on.rig.rail_scale == Approx(1.004).margin(0.001));
+    CHECK(on.rig.rail_scale_read == on.rig.rail_scale);
     CHECK(on.worst_position_error_mm < 1.0);
+    // The scale is carried, as the drift is: given a previous scan that read
+    // it right, this scan's reading leans on that one (one scan alone reads
+    // it to ~0.04 %). Not carried, it would read as alone.
+    pipeline::RigSolve previous = on.rig;
+    previous.rail_scale_read = 1.004;
+    const Result carried = stitch_rig(config, true, &previous);
+    CHECK(std::abs(carried.rig.rail_scale_read - 1.004) < 0.5 * std::abs(on.rig.rail_scale_read - 1.004) + 1e-5);
+    CHECK(carried.rig.rail_scale == carried.rig.rail_scale_read);
     // Anchored on the reported positions, the far stop is 3.8 mm short of
     // the truth (the anchored solve leaves 3 mm of it).
     config.stitch.solve_rail_scale = false;

@@ -145,6 +145,7 @@ StitchSettings parse_stitch(const YamlMap& y, const CameraConfig& cam) {
     s.bin_width_mm = y.number("bin_width_mm", 0.0, 5000.0, s.bin_width_mm);
     s.bin_width_sigma_mm = y.number("bin_width_sigma_mm", 0.01, 100.0, s.bin_width_sigma_mm);
     s.rail_scale_min_error = y.number("rail_scale_min_error", 0.0, 0.05, s.rail_scale_min_error);
+    s.rail_scale_carry_sigma = y.number("rail_scale_carry_sigma", 1e-6, 1.0, s.rail_scale_carry_sigma);
     s.drift_sigma_mm_per_m = y.number("drift_sigma_mm_per_m", 0.001, 1000.0, s.drift_sigma_mm_per_m);
     s.drift_carry_sigma_mm_per_m = y.number("drift_carry_sigma_mm_per_m", 0.001, 1000.0, s.drift_carry_sigma_mm_per_m);
     y.reject_unknown_keys();

@@ -42,6 +42,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     c.bin_width_mm = s.bin_width_mm;
     c.bin_width_sigma_mm = s.bin_width_sigma_mm;
     c.rail_scale_min_error = s.rail_scale_min_error;
+    c.rail_scale_carry_sigma = s.rail_scale_carry_sigma;
     c.drift_sigma_mm_per_m = s.drift_sigma_mm_per_m;
     c.drift_carry_sigma_mm_per_m = s.drift_carry_sigma_mm_per_m;
     return c;

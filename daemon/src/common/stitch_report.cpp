@@ -38,6 +38,8 @@ nlohmann::ordered_json rig_json(const pipeline::RigSolve& rig) {
     j["height_mm"] = rig.height_mm;
     j["depth_scale"] = rig.depth_scale;
     j["rail_scale"] = rig.rail_scale;
+    if (rig.rail_scale_read > 0.0)
+        j["rail_scale_read"] = rig.rail_scale_read;
     j["drift_mm_per_m"] = rig.drift_mm_per_m;
     if (rig.bin_width_mm > 0.0) {
         j["bin_width_mm"] = rig.bin_width_mm;

@@ -558,14 +558,22 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         rig.drift_mm_per_m = sx.slope * 1000.0;
         bool rail_solved = false;
         if (config.solve_rail_scale) {
-            const LineSolve sy = solve_positions_on_line(rep_y, step_y, use, config.rail_sigma_mm,
-                                                         config.match_sigma_mm, 1.0, config.rail_scale_sigma);
+            // The rail's scale is carried like the drift: one scan reads it
+            // to ~0.04 % (e.g. 0.13-0.27 % on a rail 0.3 % long), and a
+            // reading that crossed the bound below by chance was followed.
+            const bool carry_rail = carry && previous->rail_scale_read > 0.0;
+            const LineSolve sy = solve_positions_on_line(
+                rep_y, step_y, use, config.rail_sigma_mm, config.match_sigma_mm,
+                carry_rail ? previous->rail_scale_read : 1.0,
+                carry_rail ? config.rail_scale_carry_sigma : config.rail_scale_sigma);
+            rig.rail_scale_read = sy.slope;
             // A scale this near the reported one is within the matcher's own
-            // bias, and the reported rail is kept; once a rail has been found
-            // off, it is followed from then on (no flipping between the two
-            // from scan to scan near the bound).
-            const bool found_off_before = previous && previous->solved && previous->rail_scale != 1.0;
-            if (found_off_before || std::abs(sy.slope - 1.0) >= config.rail_scale_min_error) {
+            // bias, and the reported rail is kept. A rail already followed
+            // is let go only at half the bound (no flipping between the two
+            // from scan to scan near it).
+            const bool followed_before = previous && previous->solved && previous->rail_scale != 1.0;
+            const double bound = (followed_before ? 0.5 : 1.0) * config.rail_scale_min_error;
+            if (std::abs(sy.slope - 1.0) >= bound) {
                 ys = sy.position_mm;
                 rig.rail_scale = sy.slope;
                 rail_solved = true;

@@ -83,6 +83,7 @@ struct StitchConfig {
     bool solve_rail_scale = true;        // follow the matched steps' scale along the rail. Off: the
                                          //   stops stay anchored on the reported positions, as without
                                          //   the solve
+    double rail_scale_carry_sigma = 0.0002; // ... given the previous scan's reading (carried as the drift is)
     double rail_scale_min_error = 0.001; // ... but a scale within this of the reported one is the
                                          //   matched steps' own bias (0.03-0.06 % short on tuning
                                          //   seeds 101-103), and the reported rail is kept
@@ -115,6 +116,7 @@ struct RigSolve {
     double height_mm = 0.0;         // ... in true mm: the camera's height, solved
     double depth_scale = 1.0;       // reported depth / true depth
     double rail_scale = 1.0;        // true travel / reported travel (1: not solved, solve_rail_scale)
+    double rail_scale_read = 0.0;   // ... as read, carried scan to scan, followed or not (0: not read)
     double drift_mm_per_m = 0.0;    // camera x per metre of rail
     double bin_width_mm = 0.0;      // the bins' width across the rail at the solved scale (0: not read)
     double bin_width_sd_mm = 0.0;   // ... its standard error, from the frames' scatter

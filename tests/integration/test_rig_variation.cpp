@@ -188,6 +188,15 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     // (a third of a pixel or more, against a tenth where the edges slant).
     CHECK(on.rig.bin_width_mm == Approx(571.5).margin(1.0));
     CHECK(on.rig.bin_width_sd_mm > 0.3);
+    // A width read (or set) 0.35 % off moves the solved height ~0.2 %, and
+    // the steps with it. Whether the rail is off is judged on the steps at
+    // the reported height: this rail as reported stays as reported.
+    config.stitch.bin_width_mm = 569.5;
+    const Result misled = stitch_rig(config, true);
+    REQUIRE(misled.rig.solved);
+    CHECK(misled.rig.height_mm < on.rig.height_mm - 0.5);
+    CHECK(misled.rig.rail_scale == 1.0);
+    CHECK(misled.worst_position_error_mm < 1.0);
 }
 
 
@@ -197,31 +206,35 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
 // bins' width, known at install, is the length that breaks the tie.
 TEST_CASE("Scale off three ways (height and depth and rail): the bins' known width pins it", "[sim][slow][rig]") {
     app::Config config = rig_config(310);
-    config.simulator.rig.height_error_mm = 1.5;
+    // The camera 1.5 mm lower than reported: at the reported height the
+    // world reads 0.2 % large, and the rail 0.3 % long reads 0.5 %.
+    config.simulator.rig.height_error_mm = -1.5;
     config.simulator.rig.rail_scale_error = 0.003;
     config.simulator.rig.depth_scale_error = 0.005;
     config.simulator.rig.yaw_deg = 0.3;
     config.simulator.rig.pitch_deg = 0.5;
     REQUIRE(config.stitch.bin_width_mm == Approx(571.5)); // the simulator's bins, as sim.yaml says
-    const double true_height = config.camera.height_mm + 1.5;
+    const double true_height = config.camera.height_mm - 1.5;
     const Result on = stitch_rig(config, true);
     config.stitch.bin_width_mm = 0.0;
     const Result off = stitch_rig(config, true);
     REQUIRE(on.rig.solved);
     REQUIRE(off.rig.solved);
-    // Unknown, the height stays near the reported one (1.4 mm low) and the
-    // rail's scale is read short by as much: it stays at 1, and the far
-    // stops are 2.8 mm short.
+    // Unknown, the height stays near the reported one (measured 1.3 mm
+    // high) and the rail is followed at what the steps read there (0.41 %
+    // long): the far stops are 1.1 mm long.
     CHECK(std::abs(off.rig.height_mm - true_height) > 1.0);
-    CHECK(off.worst_position_error_mm > 2.0);
+    CHECK(off.rig.rail_scale > 1.0035);
+    CHECK(off.worst_position_error_mm > 0.8);
     // Known to 0.5 mm, the width weighs about twice the height's 1 mm: the
-    // solve goes two thirds of the way (measured 0.33 mm low), the rail
-    // follows, and the far stops come within 1.3 mm.
+    // solve goes most of the way (0.47 mm high), the rail reads 0.295 %
+    // long and the far stops are within 0.1 mm.
     CHECK(on.rig.bin_width_mm == Approx(571.5).margin(0.6));
     CHECK(on.rig.bin_width_sd_mm > 0.0);
     CHECK(std::abs(on.rig.height_mm - true_height) < 0.5 * std::abs(off.rig.height_mm - true_height));
     CHECK(std::abs(on.rig.rail_scale - 1.003) < 0.5 * std::abs(off.rig.rail_scale - 1.003));
-    CHECK(on.worst_position_error_mm < off.worst_position_error_mm - 1.0);
+    CHECK(on.worst_position_error_mm < off.worst_position_error_mm - 0.7);
+    CHECK(cv::norm(on.mean_cap_offset_mm) < cv::norm(off.mean_cap_offset_mm));
 }
 
 // The measurement the rail's scale and the drift are solved from: each

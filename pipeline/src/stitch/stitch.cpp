@@ -559,7 +559,7 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         bool rail_solved = false;
         if (config.solve_rail_scale) {
             // The rail's scale is carried like the drift: one scan reads it
-            // to ~0.04 % (e.g. 0.13-0.27 % on a rail 0.3 % long), and a
+            // to ~0.04 % (e.g. 0.13-0.26 % on a rail 0.3 % long), and a
             // reading that crossed the bound below by chance was followed.
             const bool carry_rail = carry && previous->rail_scale_read > 0.0;
             const LineSolve sy = solve_positions_on_line(
@@ -570,10 +570,15 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             // A scale this near the reported one is within the matcher's own
             // bias, and the reported rail is kept. A rail already followed
             // is let go only at half the bound (no flipping between the two
-            // from scan to scan near it).
+            // from scan to scan near it). That is judged on the steps at the
+            // reported height, where the bias was measured: the solved height
+            // moves them too (by the bins' width, up to 0.1 % where a
+            // point-sampled image places the rims only to the pixel), and on
+            // a rail as reported that tipped the reading over the bound.
             const bool followed_before = previous && previous->solved && previous->rail_scale != 1.0;
             const double bound = (followed_before ? 0.5 : 1.0) * config.rail_scale_min_error;
-            if (std::abs(sy.slope - 1.0) >= bound) {
+            const double height_gain = std::exp(plane_log_scale) / rig.depth_scale;
+            if (std::abs(sy.slope / height_gain - 1.0) >= bound) {
                 ys = sy.position_mm;
                 rig.rail_scale = sy.slope;
                 rail_solved = true;

@@ -64,9 +64,12 @@ stitch:
                                   #   one scan reads it to ~0.04 %)
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
-  bin_width_mm: 571.5      # the bins' outer width across the rail, rim to rim, measured at install
+  bin_width_mm: 0.0        # the bins' outer width across the rail, rim to rim, measured at install
                            #   (0: not known): pins the scale, which the depth, the height and the
-                           #   rail cannot split among themselves (the simulator's bins: 571.5)
+                           #   rail cannot split among themselves. The simulator's bins are 571.5,
+                           #   but its images are point-sampled: rims square to the rows are placed
+                           #   only to the pixel, and the width then moves an exact rig (pipeline
+                           #   README). Off here; stitch.json shows what each scan reads
   bin_width_sigma_mm: 0.5  # ... how well it is known
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)

@@ -213,7 +213,7 @@ TEST_CASE("Scale off three ways (height and depth and rail): the bins' known wid
     config.simulator.rig.depth_scale_error = 0.005;
     config.simulator.rig.yaw_deg = 0.3;
     config.simulator.rig.pitch_deg = 0.5;
-    REQUIRE(config.stitch.bin_width_mm == Approx(571.5)); // the simulator's bins, as sim.yaml says
+    config.stitch.bin_width_mm = 571.5; // the simulator's bins (off in sim.yaml: see its comment)
     const double true_height = config.camera.height_mm - 1.5;
     const Result on = stitch_rig(config, true);
     config.stitch.bin_width_mm = 0.0;

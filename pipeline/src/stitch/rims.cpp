@@ -8,9 +8,9 @@
 // but never turns it.
 //
 // Scale: a bigger world looks the same to the depth, the reported height
-// and the rail together (solve_scale(), stitch.cpp); one length on the bed known at install,
-// the bins' width across the rail, pins it. Both rims are in every frame,
-// so the width is measured frame by frame, free of the stitch.
+// and the rail together (solve_scale(), stitch.cpp); one length on the bed
+// known at install, the bins' width across the rail, pins it. Both rims are
+// in every frame, so the width is measured frame by frame, free of the stitch.
 #include "internal.h"
 
 #include <opencv2/imgproc.hpp>

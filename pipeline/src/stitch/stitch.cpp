@@ -241,8 +241,9 @@ namespace {
 // depth scale is the weighted mean below. The matched steps are rescaled to
 // it, and the camera's height follows from the casing's depth. The bins'
 // width, measured at the plane's scale, is a third: a world read x too
-// small means a depth scale x larger.
-void solve_scale(RigSolve& rig, double plane_log_scale, const BinWidthFit& width, std::vector<double>& step_x,
+// small means a depth scale x larger. Returns the steps' gain: what the
+// solved scale makes of a step measured at the reported height.
+double solve_scale(RigSolve& rig, double plane_log_scale, const BinWidthFit& width, std::vector<double>& step_x,
                  std::vector<double>& step_y, std::span<const uint8_t> use, std::span<const double> rail,
                  const PinholeCamera& camera, const StitchConfig& cfg) {
     rig.pairs_used = static_cast<int>(std::count(use.begin(), use.end(), uint8_t{1}));
@@ -285,6 +286,7 @@ void solve_scale(RigSolve& rig, double plane_log_scale, const BinWidthFit& width
         step_x[i] *= gain;
         step_y[i] *= gain;
     }
+    return gain;
 }
 
 // A matched step far from what the other steps say about the rail may be
@@ -542,7 +544,7 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
         const BinWidthFit width = measure_bin_width(frames, cam, rig.casing_distance_mm);
         if (!width.ok && config.bin_width_mm > 0.0)
             rig.note += std::string(rig.note.empty() ? "" : "; ") + width.note + ": the scale rests on the height";
-        solve_scale(rig, plane_log_scale, width, step_x, step_y, use, rep_y, camera, config);
+        const double step_gain = solve_scale(rig, plane_log_scale, width, step_x, step_y, use, rep_y, camera, config);
         cam.depth_scale = rig.depth_scale;
         cam.height_mm = rig.height_mm;
         // Across the bed the positions lie on the drift's line, along it on
@@ -577,8 +579,7 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             // a rail as reported that tipped the reading over the bound.
             const bool followed_before = previous && previous->solved && previous->rail_scale != 1.0;
             const double bound = (followed_before ? 0.5 : 1.0) * config.rail_scale_min_error;
-            const double height_gain = std::exp(plane_log_scale) / rig.depth_scale;
-            if (std::abs(sy.slope / height_gain - 1.0) >= bound) {
+            if (std::abs(sy.slope / step_gain - 1.0) >= bound) {
                 ys = sy.position_mm;
                 rig.rail_scale = sy.slope;
                 rail_solved = true;

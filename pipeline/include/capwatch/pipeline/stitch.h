@@ -102,8 +102,8 @@ struct StitchConfig {
 // (the depth, the reported height, the rail) and only two measurements (the
 // casing's depth, the matched steps against the rail's): the depth scale is
 // the most likely split given the sigmas above, and given the bins' width
-// where it is known (a third measurement, which breaks the tie). Yaw and drift look alike
-// from the frames; the solve takes all of it as drift.
+// where it is known (a third measurement, which breaks the tie). Yaw and
+// drift look alike from the frames; the solve takes all of it as drift.
 struct RigSolve {
     bool solved = false;            // false: the rig as reported (turned off, or too little casing)
     bool carried = false;           // the casing plane was off: the previous scan's tilt and scale
@@ -119,7 +119,7 @@ struct RigSolve {
     double rail_scale_read = 0.0;   // ... as read, carried scan to scan, followed or not (0: not read)
     double drift_mm_per_m = 0.0;    // camera x per metre of rail
     double bin_width_mm = 0.0;      // the bins' width across the rail at the solved scale (0: not read)
-    double bin_width_sd_mm = 0.0;   // ... its standard error, from the frames' scatter
+    double bin_width_sd_mm = 0.0;   // ... its standard error: the frames' scatter and the pixel's quantum
     double bin_width_residual_mm = 0.0; // ... minus stitch.bin_width_mm (0: that not known)
     double plane_rms_mm = 0.0;      // the casing samples about their plane
     int plane_samples = 0;

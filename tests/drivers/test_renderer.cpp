@@ -2,6 +2,7 @@
 #include "capwatch/sim/renderer.h"
 
 #include <catch2/catch.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <cmath>
 
@@ -153,4 +154,52 @@ TEST_CASE("The light drifts between scans and caps are bright on dark casing", "
         }
     REQUIRE(caps > 1000);
     CHECK(cap_sum / caps > 2.5 * casing_sum / casing);
+}
+
+// A sensor's pixel integrates its area, so an edge between pixel centres
+// shows as a pixel between the two sides' levels and is placed to a
+// fraction of a pixel (the bins' width is measured on such edges). A
+// point-sampled image moves an edge only by whole pixels.
+TEST_CASE("Edges are area-sampled: a rim's edge moves with a sub-pixel step of the camera", "[sim][render]") {
+    Rig rig(103);
+    const SimCamera& c = rig.renderer.camera();
+    const Bin& bin = rig.model.bins().front();
+    const double cam_y = 0.5 * (bin.y0 + bin.y1);
+    REQUIRE(bin.y1 - bin.y0 > 440.0); // the middle rows see no cross rim
+    const double rim_z = c.height_mm - rig.model.scenario().rim_height_mm;
+    // The mean column where the left rim's outer edge crosses halfway from
+    // the floor's luminance to the rim top's, over the middle rows.
+    const auto edge_column = [&](double cam_x, double& predicted) {
+        const RenderedFrame f = rig.renderer.render(rig.scene, {cam_x, cam_y}, 11);
+        predicted = c.cx + c.fx * (bin.x0 - cam_x) / rim_z;
+        const int at = static_cast<int>(std::lround(predicted));
+        cv::Mat1b gray;
+        cv::cvtColor(f.rgb, gray, cv::COLOR_BGR2GRAY);
+        double sum = 0.0;
+        int rows = 0;
+        for (int v = static_cast<int>(c.cy) - 190; v <= static_cast<int>(c.cy) + 190; ++v) {
+            const uint8_t* g = gray.ptr<uint8_t>(v);
+            double floor = 0.0, rim = 0.0;
+            for (int k = 5; k <= 8; ++k) {
+                floor += g[at - k] / 4.0;
+                rim += g[at + k - 2] / 4.0;
+            }
+            REQUIRE(rim > floor + 30.0);
+            const double half = 0.5 * (floor + rim);
+            for (int u = at - 4; u < at + 3; ++u)
+                if (g[u] < half && g[u + 1] >= half) {
+                    sum += u + (half - g[u]) / (g[u + 1] - g[u]);
+                    ++rows;
+                    break;
+                }
+        }
+        REQUIRE(rows > 300);
+        return sum / rows;
+    };
+    double predicted0 = 0.0, predicted1 = 0.0;
+    const double shift_px = 0.3, px_mm = rim_z / c.fx;
+    const double at0 = edge_column(0.0, predicted0), at1 = edge_column(shift_px * px_mm, predicted1);
+    INFO("edge at " << at0 << " then " << at1 << " px; predicted " << predicted0 << ", " << predicted1);
+    CHECK(at0 == Approx(predicted0).margin(0.15));
+    CHECK(at1 - at0 == Approx(-shift_px).margin(0.08));
 }

@@ -196,8 +196,9 @@ TEST_CASE("zed: a bin's cross rim, with nothing to match along the rows, gets no
                        << " gated; casing and caps covered " << ungated.covered << " -> " << gated.covered << " of "
                        << gated.casing_or_cap);
     REQUIRE(gated.rim > 10000);
-    // Without the gate most of the rims read wrong.
-    CHECK(ungated.rim_wrong > gated.rim / 2);
+    // Without the gate nearly half the rims read wrong (more than half on
+    // point-sampled images, whose rim edges are sharper).
+    CHECK(ungated.rim_wrong > gated.rim / 3);
     CHECK(gated.rim_wrong * 4 < ungated.rim_wrong);
     // The casing and the caps keep their depth.
     CHECK(gated.covered >= 0.95 * static_cast<double>(gated.casing_or_cap));

@@ -290,18 +290,37 @@ RenderedFrame BedRenderer::render(const SimScene& scene, cv::Point2d cam, uint64
     f.surface = gb.surface;
     const cv::Point3d eye(cam.x, cam.y, c.height_mm);
     const double r2max = c.cx * c.cx + c.cy * c.cy;
+    const auto colour = [&](int32_t code, const cv::Vec3f& world, const cv::Vec3f& normal) {
+        return code == 0 ? cv::Vec3f(0, 0, 0) : shade(scene, code, world, normal, eye);
+    };
+    // Where an edge passes, the pixel's colour is the mean over its area, as
+    // a sensor's pixel integrates it: a point sample would place every edge
+    // at a pixel's border wherever it truly lies (the bins' width measures
+    // a length on those edges, to a fraction of a pixel).
+    PixelSamples samples;
+    samples.choose(gb);
     cv::Mat3f lin(c.height, c.width);
+    for (int v = 0; v < c.height; ++v)
+        for (int u = 0; u < c.width; ++u)
+            if (samples.slot(v, u) < 0)
+                lin(v, u) = colour(gb.surface(v, u), gb.world(v, u), gb.normal(v, u));
+    for (const Mesh& m : m_static)
+        rasterize_samples(m, view, samples);
+    for (const Mesh& m : scene.caps)
+        rasterize_samples(m, view, samples);
+    constexpr int kPerPixel = PixelSamples::kPerPixel;
+    for (size_t i = 0; i < samples.pixels.size(); ++i) {
+        cv::Vec3f sum(0, 0, 0);
+        for (size_t s = i * kPerPixel; s < (i + 1) * kPerPixel; ++s)
+            sum += colour(samples.surface[s], samples.world[s], samples.normal[s]);
+        lin(samples.pixels[i]) = sum / static_cast<float>(kPerPixel);
+    }
     for (int v = 0; v < c.height; ++v) {
         for (int u = 0; u < c.width; ++u) {
-            const int32_t code = gb.surface(v, u);
-            if (code == 0) {
-                lin(v, u) = cv::Vec3f(0, 0, 0);
-                continue;
-            }
-            const cv::Vec3f col = shade(scene, code, gb.world(v, u), gb.normal(v, u), eye);
             // The panel lights the middle of the view best (and the lens vignettes).
             const double r2 = ((u - c.cx) * (u - c.cx) + (v - c.cy) * (v - c.cy)) / r2max;
             const float light = scene.light_gain * static_cast<float>(1.0 - 0.22 * r2);
+            const cv::Vec3f col = lin(v, u);
             lin(v, u) = cv::Vec3f(col[0] * scene.light_tint[0], col[1] * scene.light_tint[1], col[2] * scene.light_tint[2]) * light;
         }
     }

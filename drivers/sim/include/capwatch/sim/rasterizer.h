@@ -62,6 +62,32 @@ struct GBuffer {
 
 void rasterize(const Mesh& mesh, const View& view, GBuffer& gbuffer);
 
+// Extra samples inside chosen pixels, so that their colour can be the mean
+// over the pixel's area, as a sensor's pixel integrates it, and an edge
+// between pixel centres is placed to a fraction of a pixel. Only pixels
+// where an edge passes are chosen: the rest of the image is smooth at the
+// pixel's scale, and its colour is the centre's.
+struct PixelSamples {
+    static constexpr int kPerPixel = 8;
+    cv::Mat1i slot;                  // pixel -> its first sample's index / kPerPixel; -1: centre only
+    cv::Mat1i chosen_sum;            // integral image of the chosen pixels: skips triangles that cover none
+    std::vector<cv::Point> pixels;   // the chosen pixels, in slot order
+    std::vector<cv::Point2f> offset; // per sample, from the pixel's centre, within +-0.5 px
+    std::vector<float> z;            // per sample, as GBuffer's
+    std::vector<int32_t> surface;
+    std::vector<cv::Vec3f> world, normal;
+
+    // Choose the pixels where `gbuffer` changes surface, depth or normal
+    // from a neighbour, and lay samples in each: one in each eighth of the
+    // pixel's width and one in each eighth of its height (N-rooks), at
+    // random within it, so that the mean coverage of an edge is unbiased
+    // at any phase. A pixel's samples are the same on every call, so
+    // frames are reproducible.
+    void choose(const GBuffer& gbuffer);
+};
+
+void rasterize_samples(const Mesh& mesh, const View& view, PixelSamples& samples);
+
 // Camera-from-nadir rotation of a rig rolled about the rail's axis (bed y),
 // pitched about bed x and yawed about the optical axis, in degrees.
 cv::Matx33d rig_rotation(double roll_deg, double pitch_deg, double yaw_deg);

@@ -172,3 +172,25 @@ TEST_CASE("Frames that break the contract are refused", "[pipeline][stitch][bad-
     unordered[2].rail_mm = 10.0;
     CHECK_THROWS_WITH(pipeline::stitch(unordered, cam, kRegion, cfg), Contains("rail order"));
 }
+
+// The casing's texture makes the score's peak an ellipse at an angle to the
+// axes. Refined one axis at a time through the best row, x moved with y's
+// fraction of a cell (0.09 px at a half, on this exact plane), and a
+// carriage's drift read short.
+TEST_CASE("A step's sub-pixel x does not move with its y fraction", "[pipeline][match]") {
+    const pipeline::PinholeCamera cam; // the ZED's 1280 x 720: one cell, one pixel
+    // Steps of 55.51, 55.76 and 56.01 px: y falls half, a quarter and none of a cell from whole.
+    for (const double spacing_mm : {60.0, 60.27, 60.54}) {
+        const auto scan = testing::plane_scan(cam, 5, spacing_mm, [](int) { return cv::Point2d(0, 0); });
+        pipeline::StitchConfig cfg;
+        cfg.self_calibrate = false;
+        const pipeline::Mosaic m = pipeline::stitch(scan.frames, cam, kRegion, cfg);
+        REQUIRE(m.pairs.size() == 4);
+        for (const auto& p : m.pairs) {
+            INFO("spacing " << spacing_mm << " mm: matched x " << p.offset_px.x << " px, y " << p.offset_px.y);
+            REQUIRE_FALSE(p.fell_back);
+            CHECK(std::abs(p.offset_px.x) < 0.02);
+            CHECK(p.offset_px.y == Approx(spacing_mm * cam.fy / cam.height_mm).margin(0.03));
+        }
+    }
+}

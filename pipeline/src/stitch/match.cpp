@@ -251,20 +251,53 @@ MatchResult detail::peak_of(const cv::Mat1f& result, double min_score, bool gaus
         out.reason = "peak on the edge of the search range";
         return out;
     }
-    // Sub-pixel peak: a parabola through the peak and its two neighbours.
-    auto refine = [gaussian](float lo, float mid, float hi) {
-        if (gaussian && lo > 0 && mid > 0 && hi > 0) {
-            const float a = std::log(lo), b = std::log(mid), c = std::log(hi);
-            const float d = a - 2 * b + c;
-            return std::abs(d) > 1e-9f ? std::clamp(0.5f * (a - c) / d, -0.5f, 0.5f) : 0.0f;
-        }
-        const float denom = lo - 2 * mid + hi;
-        return std::abs(denom) > 1e-9f ? std::clamp(0.5f * (lo - hi) / denom, -0.5f, 0.5f) : 0.0f;
+    // Sub-pixel peak: a quadratic through the peak and its neighbours (of
+    // the log score with `gaussian`, whose peak is a Gaussian's). In 2-D the
+    // cross term counts: the casing's texture makes the peak an ellipse at
+    // an angle to the axes, and fitting each axis alone through the best
+    // row moves x by the angle times y's fraction (measured on a textured
+    // plane: x off by up to 0.09 px as y's fraction went from 0 to 0.5,
+    // which reads a carriage's drift 14 % short).
+    const auto value = [&](int dy, int dx) {
+        const float v = result(at.y + dy, at.x + dx);
+        return gaussian ? std::log(std::max(v, 1e-6f)) : v;
     };
-    if (inner_x)
-        out.shift_px.x += refine(result(at.y, at.x - 1), result(at.y, at.x), result(at.y, at.x + 1));
-    if (inner_y)
-        out.shift_px.y += refine(result(at.y - 1, at.x), result(at.y, at.x), result(at.y + 1, at.x));
+    bool refined = false;
+    if (inner_x && inner_y) {
+        bool positive = true;
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx)
+                positive = positive && result(at.y + dy, at.x + dx) > 0;
+        if (positive || !gaussian) {
+            const double f0 = value(0, 0);
+            const double gx = 0.5 * (value(0, 1) - value(0, -1)), gy = 0.5 * (value(1, 0) - value(-1, 0));
+            const double hxx = value(0, 1) - 2 * f0 + value(0, -1), hyy = value(1, 0) - 2 * f0 + value(-1, 0);
+            const double hxy = 0.25 * (value(1, 1) - value(1, -1) - value(-1, 1) + value(-1, -1));
+            const double det = hxx * hyy - hxy * hxy;
+            if (hxx < 0 && det > 1e-12) { // a maximum
+                const double dx = -(hyy * gx - hxy * gy) / det, dy = -(hxx * gy - hxy * gx) / det;
+                if (std::abs(dx) <= 1.0 && std::abs(dy) <= 1.0) {
+                    out.shift_px += cv::Point2d(dx, dy);
+                    refined = true;
+                }
+            }
+        }
+    }
+    if (!refined) {
+        auto refine = [gaussian](float lo, float mid, float hi) {
+            if (gaussian && lo > 0 && mid > 0 && hi > 0) {
+                const float a = std::log(lo), b = std::log(mid), c = std::log(hi);
+                const float d = a - 2 * b + c;
+                return std::abs(d) > 1e-9f ? std::clamp(0.5f * (a - c) / d, -0.5f, 0.5f) : 0.0f;
+            }
+            const float denom = lo - 2 * mid + hi;
+            return std::abs(denom) > 1e-9f ? std::clamp(0.5f * (lo - hi) / denom, -0.5f, 0.5f) : 0.0f;
+        };
+        if (inner_x)
+            out.shift_px.x += refine(result(at.y, at.x - 1), result(at.y, at.x), result(at.y, at.x + 1));
+        if (inner_y)
+            out.shift_px.y += refine(result(at.y - 1, at.x), result(at.y, at.x), result(at.y + 1, at.x));
+    }
     out.ok = true;
     return out;
 }

@@ -59,18 +59,17 @@ stitch:
   solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on
                            #   the reported positions)
   rail_scale_min_error: 0.001  # ... but a scale within this of 1 is the matched steps' own bias
-                               #   (0.03-0.06 %): the reported rail is kept
+                               #   (0.01-0.05 %): the reported rail is kept
   rail_scale_carry_sigma: 0.0002  # ... given the previous scan's reading (it is carried scan to scan:
                                   #   one scan reads it to ~0.04 %)
   solve_yaw: true          # the camera's yaw from the bins' long rims (false, or no rims in
                            #   view: the last scan's yaw, else none)
-  bin_width_mm: 0.0        # the bins' outer width across the rail, rim to rim, measured at install
+  bin_width_mm: 571.5      # the bins' outer width across the rail, rim to rim, measured at install
                            #   (0: not known): pins the scale, which the depth, the height and the
-                           #   rail cannot split among themselves. The simulator's bins are 571.5,
-                           #   but its images are point-sampled: rims square to the rows are placed
-                           #   only to the pixel, and the width then moves an exact rig (pipeline
-                           #   README). Off here; stitch.json shows what each scan reads
-  bin_width_sigma_mm: 0.5  # ... how well it is known
+                           #   rail cannot split among themselves. The simulator's bins are 571.5
+  bin_width_sigma_mm: 0.5  # ... how well it is known: a tape's 0.5, though the simulator's is exact
+                           #   (0.1 trusts the width more than its reading deserves on a rolled rig,
+                           #   which reads it 0.2-0.35 mm wide: pipeline README)
   drift_sigma_mm_per_m: 10.0   # ... the carriage's drift across the bed
   drift_carry_sigma_mm_per_m: 0.5  # ... given the previous scan's (the drift is carried scan to scan)
 

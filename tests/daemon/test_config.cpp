@@ -46,7 +46,8 @@ TEST_CASE("The Jetson deployment config is valid", "[config]") {
     CHECK(c.camera.specular_fill_radius_mm == Approx(15.0));
     CHECK(c.camera.min_texture_dn == Approx(1.5));
     CHECK(c.stitch.bin_width_mm == 0.0); // a farm's bins are measured at install
-    CHECK(default_config().stitch.bin_width_mm == 0.0); // the simulator's images place rims only to the pixel
+    CHECK(c.stitch.bin_width_sigma_mm == Approx(0.5)); // ... with a tape
+    CHECK(default_config().stitch.bin_width_mm == Approx(571.5)); // the simulator's bins
     CHECK(c.light.backend == "gpio");
     CHECK(c.storage.state_dir == "/var/lib/capwatch");
     CHECK(c.rail.home_each_scan);

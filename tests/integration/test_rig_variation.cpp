@@ -183,11 +183,13 @@ TEST_CASE("A rig as reported: the solve finds nothing to correct", "[sim][slow][
     CHECK(on.rig.plane_rms_mm < 2.0);
     CHECK(on.rig.step_rms_mm < 0.1);
     CHECK(on.worst_position_error_mm < 1.0);
-    // Rims square to the rows in every frame: a point-sampled image places
-    // their edges only to the pixel, and the width's standard error says so
-    // (a third of a pixel or more, against a tenth where the edges slant).
-    CHECK(on.rig.bin_width_mm == Approx(571.5).margin(1.0));
-    CHECK(on.rig.bin_width_sd_mm > 0.3);
+    // Rims square to the rows in every frame. The simulator's pixels
+    // integrate their area across an edge, so the width is read to a tenth
+    // of a pixel (point-sampled, it was off by up to one: 571.8 on seed
+    // 102). All its edges fall at one phase of a pixel, so its standard
+    // error still allows for an image that places them only to the pixel.
+    CHECK(on.rig.bin_width_mm == Approx(571.5).margin(0.1 * (749.0 - 40.0) / 693.0));
+    CHECK(on.rig.bin_width_sd_mm > 0.2);
     // A width read (or set) 0.35 % off moves the solved height ~0.2 %, and
     // the steps with it. Whether the rail is off is judged on the steps at
     // the reported height: this rail as reported stays as reported.
@@ -213,7 +215,7 @@ TEST_CASE("Scale off three ways (height and depth and rail): the bins' known wid
     config.simulator.rig.depth_scale_error = 0.005;
     config.simulator.rig.yaw_deg = 0.3;
     config.simulator.rig.pitch_deg = 0.5;
-    config.stitch.bin_width_mm = 571.5; // the simulator's bins (off in sim.yaml: see its comment)
+    config.stitch.bin_width_mm = 571.5; // the simulator's bins, as sim.yaml has them
     const double true_height = config.camera.height_mm - 1.5;
     const Result on = stitch_rig(config, true);
     config.stitch.bin_width_mm = 0.0;

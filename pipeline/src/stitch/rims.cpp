@@ -256,8 +256,10 @@ BinWidthFit measure_bin_width(std::span<const Frame> frames, const PinholeCamera
     // a line fitted through the frame's rows). An edge at one phase in
     // every row and frame (a rim square to the rows, a camera that neither
     // yaws nor pitches) is placed no better than the pixel lets it where
-    // the image is point-sampled (the simulator's: its edges cross halfway
-    // between two pixels, wherever they truly lie): up to half a pixel.
+    // the image is point-sampled (edges cross halfway between two pixels,
+    // wherever they truly lie): up to half a pixel. A sensor's pixels, and
+    // the simulator's since it samples edge pixels over their area, place
+    // it to a fraction, and the scatter of the rows says so.
     double phase_cos[2] = {0, 0}, phase_sin[2] = {0, 0}, mm_per_px_sum = 0;
     int phased = 0;
     constexpr double kTwoPi = 6.283185307179586;

@@ -574,9 +574,9 @@ Mosaic stitch(std::span<const Frame> frames, const PinholeCamera& camera, const 
             // is let go only at half the bound (no flipping between the two
             // from scan to scan near it). That is judged on the steps at the
             // reported height, where the bias was measured: the solved height
-            // moves them too (by the bins' width, up to 0.1 % where a
-            // point-sampled image places the rims only to the pixel), and on
-            // a rail as reported that tipped the reading over the bound.
+            // moves them too (by the bins' width: up to 0.1 % where an image
+            // places the rims only to the pixel), and on a rail as reported
+            // that tipped the reading over the bound.
             const bool followed_before = previous && previous->solved && previous->rail_scale != 1.0;
             const double bound = (followed_before ? 0.5 : 1.0) * config.rail_scale_min_error;
             if (std::abs(sy.slope / step_gain - 1.0) >= bound) {

@@ -161,60 +161,6 @@ cv::Mat1b structure_mask(const cv::Mat1f& raw_height, double mm_per_px, const Se
     return structure;
 }
 
-namespace {
-
-// Near each cap's outline, the foreground's luminance test is against the
-// local contrast, between the sure casing beside it and the cap's sure
-// inside, not the mosaic's. One level for the whole mosaic sits nearer the
-// casing's luminance on a cap's lit side than on its shaded side, and the
-// blurred edge crosses it farther out there: outlines grew ~0.5 px toward
-// the light and shrank as much away from it, and every centre read 0.2 mm
-// toward the light (tuning seed 102). Where one side has no sure pixels
-// near (caps touching, a rim), the pixel keeps the mosaic-wide decision.
-void place_outlines_at_local_level(cv::Mat1b& fg, const Preprocessed& pre, double mm_per_px, float edge_mm,
-                                   float share) {
-    const int band = odd_at_least_3(4.0 / mm_per_px), half_window = odd_at_least_3(9.0 / mm_per_px) / 2;
-    const cv::Mat kernel = cv::getStructuringElement(cv::MORPH_ELLIPSE, {band, band});
-    cv::Mat1b core, reach;
-    cv::erode(fg, core, kernel);
-    cv::dilate(fg, reach, kernel);
-    const cv::Mat1b casing = ~reach & (pre.height < edge_mm);
-    // Each side's luminance sum and count in a window, from integral
-    // images (only the outline's pixels ask).
-    struct Side {
-        cv::Mat1i sum, count;
-    };
-    const auto integrate = [&](const cv::Mat1b& sure) {
-        Side side;
-        cv::Mat1b values = cv::Mat1b::zeros(pre.gray.size()), ones;
-        pre.gray.copyTo(values, sure);
-        cv::integral(values, side.sum, CV_32S);
-        cv::threshold(sure, ones, 0, 1, cv::THRESH_BINARY);
-        cv::integral(ones, side.count, CV_32S);
-        return side;
-    };
-    const Side inside = integrate(core), outside = integrate(casing);
-    const int window_px = (2 * half_window + 1) * (2 * half_window + 1);
-    for (int y = 0; y < fg.rows; ++y) {
-        const int y0 = std::max(0, y - half_window), y1 = std::min(fg.rows, y + half_window + 1);
-        for (int x = 0; x < fg.cols; ++x) {
-            if (reach(y, x) == core(y, x))
-                continue; // not at an outline
-            const int x0 = std::max(0, x - half_window), x1 = std::min(fg.cols, x + half_window + 1);
-            const auto box = [&](const cv::Mat1i& m) { return m(y1, x1) - m(y0, x1) - m(y1, x0) + m(y0, x0); };
-            const int n_in = box(inside.count), n_out = box(outside.count);
-            if (10 * n_in < window_px || 10 * n_out < window_px)
-                continue; // one side unseen: the mosaic-wide decision stands
-            const float cap_level = static_cast<float>(box(inside.sum)) / static_cast<float>(n_in);
-            const float casing_level = static_cast<float>(box(outside.sum)) / static_cast<float>(n_out);
-            const float level = casing_level + share * (cap_level - casing_level);
-            fg(y, x) = pre.height(y, x) > edge_mm && pre.gray(y, x) > level ? 255 : 0;
-        }
-    }
-}
-
-} // namespace
-
 cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const SegmentConfig& config,
                          const StageHook& hook) {
     cv::Mat1b fg = cv::Mat1b::zeros(pre.height.size());
@@ -225,7 +171,6 @@ cv::Mat1b cap_foreground(const Preprocessed& pre, double mm_per_px, const Segmen
     for (int y = 0; y < fg.rows; ++y)
         for (int x = 0; x < fg.cols; ++x)
             fg(y, x) = pre.height(y, x) > edge && pre.gray(y, x) > gray_min ? 255 : 0;
-    place_outlines_at_local_level(fg, pre, mm_per_px, edge, static_cast<float>(config.cap_colour_share));
     const cv::Mat1b structure = structure_mask(pre.height, mm_per_px, config);
     if (hook)
         hook("structure");

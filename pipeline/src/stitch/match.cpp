@@ -258,9 +258,10 @@ MatchResult detail::peak_of(const cv::Mat1f& result, double min_score, bool gaus
     // row moves x by the angle times y's fraction (measured on a textured
     // plane: x off by up to 0.09 px as y's fraction went from 0 to 0.5,
     // which reads a carriage's drift 14 % short).
+    // (Taken only where all nine scores are positive, with `gaussian`.)
     const auto value = [&](int dy, int dx) {
         const float v = result(at.y + dy, at.x + dx);
-        return gaussian ? std::log(std::max(v, 1e-6f)) : v;
+        return gaussian ? std::log(v) : v;
     };
     bool refined = false;
     if (inner_x && inner_y) {

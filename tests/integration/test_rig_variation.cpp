@@ -76,7 +76,9 @@ TEST_CASE("A rolled and pitched camera: the solve finds the tilt and the mosaic 
     REQUIRE(on.rig.solved);
     CHECK(on.rig.roll_deg == Approx(1.0).margin(0.08));
     CHECK(on.rig.pitch_deg == Approx(-0.8).margin(0.08));
-    CHECK(cv::norm(on.mean_cap_offset_mm) < 0.7);
+    // 0.19 mm; 0.56 while the strip over the gap between bins was matched
+    // on the sliver of casing it holds (the step there 0.16 mm short).
+    CHECK(cv::norm(on.mean_cap_offset_mm) < 0.4);
     CHECK(on.median_cap_error_mm < 1.2);
     // Taken as looking straight down, a 1 deg roll moves the whole bed
     // 13 mm across and the pitch 10 mm along.

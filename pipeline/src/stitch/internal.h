@@ -134,6 +134,7 @@ MatchResult peak_of(const cv::Mat1f& result, double min_score, bool gaussian = f
 struct PairMatch {
     cv::Point2d step_mm;
     MatchResult match;
+    double casing_share = 0.0; // the template's cells compared (casing), over a whole strip's
 };
 
 // The strip halfway between the two stops first (MiddleFirst); where it

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 
 namespace capwatch::pipeline {
@@ -120,6 +121,8 @@ PairMatch match_strip_ortho(const Frame& src, const cv::Mat1b& gray_src, HeightS
     tr.y0_mm = wide.y0_mm + best_start * s;
     tr.height = best_len;
     const GridValues templ = match_cells(ga, cv::Rect(0, best_start, wide.width, best_len), cfg);
+    out.casing_share = static_cast<double>(cv::countNonZero(templ.valid)) /
+                       (static_cast<double>(wide.width) * static_cast<double>(strip_rows / cell));
 
     const int mx = static_cast<int>(std::ceil(cfg.search_x_mm / s));
     const int my = static_cast<int>(std::ceil(cfg.search_y_mm / s));
@@ -182,14 +185,24 @@ PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h
     // 15-25 deg off the axis, differently in each frame (measured on a
     // noiseless bed, before matching on the casing alone: a strip over the
     // gap between bins read the step 0.6-1 mm short).
+    std::optional<PairMatch> weak_middle;
     if (strips == PairStrips::MiddleFirst) {
         const double mid_v = cam.cy + 0.5 * (cam_b.y - cam_a.y) * cam.fy / cam.height_mm;
         const int mid_top = std::clamp(static_cast<int>(std::lround(mid_v - 0.5 * strip)), 0, cam.height - strip);
         int rows = 0;
         PairMatch middle = match_strip_ortho(a, gray_a, h_a, cam_a, mid_top, strip, b, gray_b, h_b, cam_b, cam,
                                              region, cfg, rows);
-        if (middle.match.ok && rows * 4 >= strip * 3)
+        // Over the gap between two bins the middle strip holds rims and
+        // floor, and little casing to compare (6 % of its cells on test
+        // seed 301, against 19-45 % elsewhere): its match then rests on a
+        // few rows at the strip's ends and read a 61.15 mm step 0.16 mm
+        // short (0.86 mm long when those rows' thinly sampled cells were
+        // left out). The edge strips see casing past the rims: +0.05 mm.
+        constexpr double kMinCasingShare = 0.12;
+        if (middle.match.ok && rows * 4 >= strip * 3 && middle.casing_share >= kMinCasingShare)
             return middle;
+        if (middle.match.ok && rows * 4 >= strip * 3)
+            weak_middle = middle;
     }
     const bool bottom_first = std::abs(bottom_y - bed_middle) <= std::abs(top_y - bed_middle);
     int rows_first = 0, rows_second = 0;
@@ -199,6 +212,8 @@ PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h
     PairMatch second = bottom_first ? top(rows_second) : bottom(rows_second);
     if (second.match.ok && (!first.match.ok || second.match.score > first.match.score))
         return second;
+    if (!first.match.ok && weak_middle)
+        return *weak_middle;
     return first;
 }
 

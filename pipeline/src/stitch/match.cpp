@@ -196,13 +196,14 @@ PairMatch match_pair_ortho(const Frame& a, const cv::Mat1b& gray_a, HeightSpan h
         // floor, and little casing to compare (6 % of its cells on test
         // seed 301, against 19-45 % elsewhere): its match then rests on a
         // few rows at the strip's ends and read a 61.15 mm step 0.16 mm
-        // short (0.86 mm long when those rows' thinly sampled cells were
-        // left out). The edge strips see casing past the rims: +0.05 mm.
+        // short. The edge strips see casing past the rims: +0.05 mm. It
+        // is kept for when they both fail.
         constexpr double kMinCasingShare = 0.12;
-        if (middle.match.ok && rows * 4 >= strip * 3 && middle.casing_share >= kMinCasingShare)
-            return middle;
-        if (middle.match.ok && rows * 4 >= strip * 3)
+        if (middle.match.ok && rows * 4 >= strip * 3) {
+            if (middle.casing_share >= kMinCasingShare)
+                return middle;
             weak_middle = middle;
+        }
     }
     const bool bottom_first = std::abs(bottom_y - bed_middle) <= std::abs(top_y - bed_middle);
     int rows_first = 0, rows_second = 0;

@@ -230,6 +230,46 @@ TEST_CASE("flood: touching caps part at their crease, depth noise does not split
     CHECK(markers == 1);
 }
 
+TEST_CASE("flood: a cap stereo left in three flat-topped pieces is one cap; three caps in a row stay three",
+          "[segment]") {
+    // The flood surface of a big cap whose top stereo read as a crater: a
+    // middle and two pieces of its ring, each peak 4 mm over its saddle
+    // with the middle, the two ring pieces apart. Either pair misses the
+    // third's bite out of the disc (solidity ~0.91); all three are the disc.
+    const cv::Size size(140, 80);
+    const cv::Point2d centre(70, 40);
+    const double pi = std::acos(-1.0);
+    const auto ring_at = [&](double deg) {
+        return centre + 16.0 * cv::Point2d(std::cos(deg * pi / 180), std::sin(deg * pi / 180));
+    };
+    const cv::Point2d a = ring_at(150), b = ring_at(230);
+    cv::Mat1f pieces = cv::Mat1f::zeros(size);
+    for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x) {
+            const cv::Point2d p(x, y);
+            if (cv::norm(p - centre) <= 26)
+                pieces(y, x) = static_cast<float>(std::max({40 - 0.6 * cv::norm(p - centre), 37 - cv::norm(p - a),
+                                                            37 - cv::norm(p - b)}));
+        }
+    int markers = 0;
+    const cv::Mat1i one = flood_instances(pieces, pieces > 0.0f, SegmentConfig{}, &markers);
+    CHECK(markers == 1);
+    CHECK(one(cvRound(a.y), cvRound(a.x)) == one(40, 70));
+    CHECK(one(cvRound(b.y), cvRound(b.x)) == one(40, 70));
+
+    // Three caps in a row, each 5 mm over its saddles: no pair and not
+    // the three make a disc.
+    cv::Mat1f row = cv::Mat1f::zeros(size);
+    for (int y = 0; y < size.height; ++y)
+        for (int x = 0; x < size.width; ++x)
+            for (const double cx : {40.0, 70.0, 100.0})
+                if (const double d = std::hypot(x - cx, y - 40.0); d <= 16)
+                    row(y, x) = std::max(row(y, x), static_cast<float>(37 - 0.35 * d));
+    const cv::Mat1i three = flood_instances(row, row > 0.0f, SegmentConfig{}, &markers);
+    CHECK(markers == 3);
+    CHECK(std::set<int>{three(40, 40), three(40, 70), three(40, 100)}.size() == 3);
+}
+
 TEST_CASE("measurements are true sizes at any raster resolution", "[segment]") {
     // The same 30 mm cap drawn at 0.5, 1 and 2 mm/px gives the same mm.
     for (const double mm_per_px : {0.5, 1.0, 2.0}) {

@@ -12,6 +12,7 @@
 #include <numeric>
 #include <stdexcept>
 #include <unordered_map>
+#include <set>
 
 namespace capwatch::pipeline {
 using namespace detail;
@@ -282,19 +283,57 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const Se
             const double hull_area = cv::contourArea(hull);
             return hull_area > 0 ? cv::contourArea(contours[0]) / hull_area : 0.0;
         };
-        for (const auto& [s, key] : order) {
-            const int a = uf.find(static_cast<int>(key >> 32)), b = uf.find(static_cast<int>(key & 0xffffffffu));
-            if (a == b)
-                continue;
-            const auto ua = static_cast<size_t>(a), ub = static_cast<size_t>(b);
-            if (std::min(peak[ua], peak[ub]) - s >= config.shape_dynamic_mm)
-                continue;
-            if (solidity_of_union(pixels[ua], pixels[ub]) < config.merge_solidity)
-                continue;
-            const size_t keep = peak[ua] >= peak[ub] ? ua : ub, gone = keep == ua ? ub : ua;
+        auto low_dynamic = [&](size_t a, size_t b, float s) {
+            return std::min(peak[a], peak[b]) - s < config.shape_dynamic_mm;
+        };
+        auto join = [&](size_t a, size_t b) {
+            const size_t keep = peak[a] >= peak[b] ? a : b, gone = keep == a ? b : a;
             uf.parent[gone] = static_cast<int>(keep);
             pixels[keep].insert(pixels[keep].end(), pixels[gone].begin(), pixels[gone].end());
             pixels[gone].clear();
+            return keep;
+        };
+        // The basins next to `a` as they stand now, through a low-dynamic saddle.
+        auto neighbours_of = [&](size_t a) {
+            std::set<size_t> out;
+            for (const auto& [s, key] : order) {
+                const auto x = static_cast<size_t>(uf.find(static_cast<int>(key >> 32)));
+                const auto y = static_cast<size_t>(uf.find(static_cast<int>(key & 0xffffffffu)));
+                if (x != y && (x == a || y == a) && low_dynamic(x, y, s))
+                    out.insert(x == a ? y : x);
+            }
+            return out;
+        };
+        for (const auto& [s, key] : order) {
+            const auto a = static_cast<size_t>(uf.find(static_cast<int>(key >> 32)));
+            const auto b = static_cast<size_t>(uf.find(static_cast<int>(key & 0xffffffffu)));
+            if (a == b || !low_dynamic(a, b, s))
+                continue;
+            if (solidity_of_union(pixels[a], pixels[b]) >= config.merge_solidity) {
+                join(a, b);
+                continue;
+            }
+            // Not a disc as a pair, but maybe with a third: stereo leaves
+            // flat patches on a big cap's top (a crater under a highlight
+            // wider than the driver's repair, a stretch read at a
+            // neighbour's level), which flood as a middle and pieces of its
+            // ring, and any two of them miss the third's bite out of the disc.
+            std::set<size_t> around = neighbours_of(a);
+            around.merge(neighbours_of(b));
+            std::vector<int> ab = pixels[a];
+            ab.insert(ab.end(), pixels[b].begin(), pixels[b].end());
+            size_t third = 0; // 0 is no basin
+            double best = config.merge_solidity;
+            for (const size_t c : around) {
+                if (c == a || c == b)
+                    continue;
+                if (const double solidity = solidity_of_union(ab, pixels[c]); solidity >= best) {
+                    best = solidity;
+                    third = c;
+                }
+            }
+            if (third)
+                join(join(a, b), third);
         }
     }
     std::vector<int> root(static_cast<size_t>(next) + 1, 0);

@@ -62,6 +62,8 @@ bool YamlMap::has(const std::string& key) const {
     return n.IsDefined() && !n.IsNull();
 }
 
+bool YamlMap::is_map(const std::string& key) const { return has(key) && m_node[key].IsMap(); }
+
 std::string YamlMap::where(const YAML::Node& node) const {
     const YAML::Mark mark = node.Mark();
     if (mark.line < 0)

@@ -35,6 +35,29 @@ TEST_CASE("The segment section picks the method and its physical parameters", "[
                       Contains("segment.cap_colour_share") && Contains("[0, 1]"));
 }
 
+TEST_CASE("The far-side share is the depth engine's: a map by engine, or one number for all", "[config]") {
+    const Config c = default_config();
+    CHECK(depth_engine(c) == "synthetic");
+    CHECK(c.segment.far_side_loss_share_synthetic == Approx(0.106));
+    CHECK(c.segment.far_side_loss_share_stereo == 0.0);
+    Config stereo = c;
+    stereo.simulator.depth = "stereo";
+    CHECK(depth_engine(stereo) == "stereo");
+    Config zed = c;
+    zed.camera.backend = "zed";
+    CHECK(depth_engine(zed) == "stereo"); // whatever the simulator section says
+    const Config both = parse_config("segment:\n  far_side_loss_share:\n    stereo: 0.02\n    synthetic: 0.2\n", "m.yaml");
+    CHECK(both.segment.far_side_loss_share_stereo == Approx(0.02));
+    CHECK(both.segment.far_side_loss_share_synthetic == Approx(0.2));
+    const Config one = parse_config("segment:\n  far_side_loss_share: 0.09\n", "n.yaml");
+    CHECK(one.segment.far_side_loss_share_stereo == Approx(0.09));
+    CHECK(one.segment.far_side_loss_share_synthetic == Approx(0.09));
+    CHECK_THROWS_WITH(parse_config("segment:\n  far_side_loss_share:\n    sgbm: 0.0\n", "o.yaml"),
+                      Contains("o.yaml:3:5") && Contains("segment.far_side_loss_share.sgbm: unknown key"));
+    CHECK_THROWS_WITH(parse_config("segment:\n  far_side_loss_share:\n    stereo: 2\n", "p.yaml"),
+                      Contains("segment.far_side_loss_share.stereo") && Contains("[0, 1]"));
+}
+
 TEST_CASE("The Jetson deployment config is valid", "[config]") {
     const Config c = load_config(std::string(CAPWATCH_SOURCE_DIR) + "/config/capwatch.yaml");
     CHECK(c.camera.backend == "zed");
@@ -45,6 +68,8 @@ TEST_CASE("The Jetson deployment config is valid", "[config]") {
     CHECK(c.camera.exposure == 300);
     CHECK(c.camera.specular_fill_radius_mm == Approx(15.0));
     CHECK(c.camera.min_texture_dn == Approx(1.5));
+    CHECK(depth_engine(c) == "stereo");
+    CHECK(c.segment.far_side_loss_share_stereo == 0.0); // measured on the zed backend's matcher
     CHECK(c.stitch.bin_width_mm == 0.0); // a farm's bins are measured at install
     CHECK(c.stitch.bin_width_sigma_mm == Approx(0.5)); // ... with a tape
     CHECK(default_config().stitch.bin_width_mm == Approx(571.5)); // the simulator's bins

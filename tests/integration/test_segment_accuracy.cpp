@@ -69,16 +69,17 @@ Scored score(const char* scenario, long long seed, std::vector<double> times_h) 
 }
 
 // Mean signed x error (export - truth) of matched caps beyond 180 mm on
-// each side of the rail's axis, one scan of `seed`.
+// each side of the rail's axis, one scan of `seed` with `depth` (the
+// simulator's engine), for each far-side share in `shares`.
 struct SideBias {
     double minus_x_mm = 0, plus_x_mm = 0;
     size_t minus_caps = 0, plus_caps = 0;
 };
 
-SideBias side_bias(long long seed, double far_side_loss_share) {
+std::vector<SideBias> side_bias(long long seed, const std::string& depth, const std::vector<double>& shares) {
     app::Config config = app::default_config();
     config.simulator.seed = seed;
-    config.segment.far_side_loss_share = far_side_loss_share;
+    config.simulator.depth = depth;
     const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
     const auto info = app::capture_info(config, "");
     const app::SimulatedScan scan = sim.scan(1, 32.0, 0);
@@ -86,34 +87,41 @@ SideBias side_bias(long long seed, double far_side_loss_share) {
     for (const auto& f : scan.frames)
         frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
     const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
+    std::map<int, double> gt_x;
+    for (const auto& m : truth.mushrooms)
+        gt_x[m.id] = m.x_mm;
     storage::ScanInfo si;
     si.scan_id = "000001";
     si.started_at = "2025-03-18T08:00:00Z";
-    const app::ProcessedScan p =
-        app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
-    const app::ScanScore s = app::score_scan(truth, p.exported);
-    std::map<int, double> gt_x, found_x;
-    for (const auto& m : truth.mushrooms)
-        gt_x[m.id] = m.x_mm;
-    for (const auto& m : p.exported.mushrooms)
-        found_x[m.id] = m.x_mm;
-    SideBias b;
-    for (const auto& [g, e] : s.matches) {
-        const double x = gt_x[g], err = found_x[e] - x;
-        if (x < -180) {
-            b.minus_x_mm += err;
-            ++b.minus_caps;
-        } else if (x > 180) {
-            b.plus_x_mm += err;
-            ++b.plus_caps;
+    std::vector<SideBias> out;
+    for (const double share : shares) {
+        // Either engine's share: the config's own would be this depth's.
+        config.segment.far_side_loss_share_stereo = config.segment.far_side_loss_share_synthetic = share;
+        const app::ProcessedScan p =
+            app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
+        const app::ScanScore s = app::score_scan(truth, p.exported);
+        std::map<int, double> found_x;
+        for (const auto& m : p.exported.mushrooms)
+            found_x[m.id] = m.x_mm;
+        SideBias b;
+        for (const auto& [g, e] : s.matches) {
+            const double x = gt_x[g], err = found_x[e] - x;
+            if (x < -180) {
+                b.minus_x_mm += err;
+                ++b.minus_caps;
+            } else if (x > 180) {
+                b.plus_x_mm += err;
+                ++b.plus_caps;
+            }
         }
+        b.minus_x_mm /= static_cast<double>(std::max<size_t>(1, b.minus_caps));
+        b.plus_x_mm /= static_cast<double>(std::max<size_t>(1, b.plus_caps));
+        UNSCOPED_INFO(depth << " depth, far_side_loss_share " << share << ": mean x error " << b.minus_x_mm
+                      << " mm (" << b.minus_caps << " caps) beyond -180 mm, " << b.plus_x_mm << " mm ("
+                      << b.plus_caps << " caps) beyond +180 mm");
+        out.push_back(b);
     }
-    b.minus_x_mm /= static_cast<double>(std::max<size_t>(1, b.minus_caps));
-    b.plus_x_mm /= static_cast<double>(std::max<size_t>(1, b.plus_caps));
-    UNSCOPED_INFO("far_side_loss_share " << far_side_loss_share << ": mean x error " << b.minus_x_mm << " mm ("
-                  << b.minus_caps << " caps) beyond -180 mm, " << b.plus_x_mm << " mm (" << b.plus_caps
-                  << " caps) beyond +180 mm");
-    return b;
+    return out;
 }
 
 double mean(const std::vector<double>& v) {
@@ -167,7 +175,8 @@ TEST_CASE("Caps at the bed's sides sit where they grow: the band the stereo miss
     // the flank past the second camera's silhouette has no depth: the mask
     // stops short on the far side and the cap reads ~0.5 mm toward the axis
     // on both sides of the bed. Seed 310 is the tests' own.
-    const SideBias fixed = side_bias(310, app::default_config().segment.far_side_loss_share);
+    const std::vector<SideBias> b = side_bias(310, "synthetic", {app::default_config().segment.far_side_loss_share_synthetic, 0.0});
+    const SideBias& fixed = b[0];
     REQUIRE(fixed.minus_caps > 20);
     REQUIRE(fixed.plus_caps > 20);
     // What is left in common is the stitch's offset for this scan (seeds
@@ -178,8 +187,29 @@ TEST_CASE("Caps at the bed's sides sit where they grow: the band the stereo miss
     CHECK(std::abs(fixed.minus_x_mm - fixed.plus_x_mm) < 0.35);
     // Without the correction the two sides lean toward each other (0.81 mm
     // here, 1.0 to 1.2 mm between the outer sixths on tuning seeds 101-103).
-    const SideBias raw = side_bias(310, 0.0);
+    const SideBias& raw = b[1];
     CHECK(raw.minus_x_mm - raw.plus_x_mm > 0.6);
+}
+
+TEST_CASE("On the zed backend's stereo depth the far sides are not lost: its own share keeps the sides level",
+          "[sim][segment-accuracy][stereo]") {
+    // SGBM and its repairs carry depth onto the far flank that the
+    // simulator's model leaves without (tuning seeds 101 and 317: the
+    // outer sixths level to 0.2-0.3 mm uncorrected, 1.2 mm apart with the
+    // synthetic engine's 0.106). The config must pick the share by engine.
+    app::Config stereo = app::default_config();
+    stereo.simulator.depth = "stereo";
+    REQUIRE(app::depth_engine(stereo) == "stereo");
+    const double own = app::to_pipeline(stereo.segment, app::depth_engine(stereo)).far_side_loss_share;
+    const double synthetic = app::default_config().segment.far_side_loss_share_synthetic;
+    REQUIRE(own != synthetic);
+    const std::vector<SideBias> b = side_bias(311, "stereo", {own, synthetic});
+    REQUIRE(b[0].minus_caps > 20);
+    REQUIRE(b[0].plus_caps > 20);
+    // 0.46 mm here (one scan, ~45 caps a side).
+    CHECK(std::abs(b[0].minus_x_mm - b[0].plus_x_mm) < 0.7);
+    // The synthetic engine's share pushes them apart on these frames (1.50 mm).
+    CHECK(b[1].plus_x_mm - b[1].minus_x_mm > 1.0);
 }
 
 TEST_CASE("Dense bed (more clusters, more noise): the targets hold", "[sim][segment-accuracy]") {

@@ -184,6 +184,7 @@ int run_stitch(const Config& base, const StitchOptions& opt) {
 int run_segment(const Config& base, const SegmentOptions& opt) {
     Config config = base;
     override_with(config.segment.method, opt.method);
+    override_with(config.simulator.depth, opt.depth);
     std::vector<std::string> scan_ids;
     const storage::CaptureSet set = open_input(opt.input, scan_ids);
     const pipeline::PinholeCamera camera = to_pipeline(set.info().camera);

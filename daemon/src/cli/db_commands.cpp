@@ -51,6 +51,8 @@ void progress(bool terminal, size_t done, size_t total, const std::string& line)
 
 int run_replay(const Config& base, const ReplayOptions& opt) {
     Config config = base;
+    if (opt.depth)
+        config.simulator.depth = *opt.depth;
     const storage::CaptureSet set = storage::CaptureSet::open(opt.capture_set);
     const std::vector<std::string> ids = set.scan_ids();
     if (ids.empty())

@@ -89,6 +89,11 @@ int main(int argc, char** argv) {
     stitch->add_option("--method", st.method, "override stitch.method")
         ->check(CLI::IsMember({"orthographic", "row-append"}));
 
+    // A capture set does not say which depth engine made it; settings
+    // measured per engine (segment.far_side_loss_share) need to know.
+    const char* const depth_help =
+        "the depth engine that made the frames: synthetic or stereo (default: simulator.depth; the zed backend's "
+        "are stereo)";
     app::SegmentOptions sg;
     auto* segment = cli.add_subcommand("segment", "stitch and segment scans, writing scan exports");
     segment->add_option("INPUT", sg.input, "a scan folder <set>/scans/<scan_id>, or a capture set (every scan)")
@@ -96,6 +101,7 @@ int main(int argc, char** argv) {
     segment->add_option("--out", sg.out, "export folder: <out>/<scan_id>/{labels.png,scan.json,...}")->required();
     segment->add_option("--method", sg.method, "override segment.method")
         ->check(CLI::IsMember({"watershed", "rd-guidenet"}));
+    segment->add_option("--depth", sg.depth, depth_help)->check(CLI::IsMember({"synthetic", "stereo"}));
     segment->add_option("--threads", sg.threads, "frame decoding threads (0: all cores)")->check(CLI::Range(0, 256));
 
     app::EvalOptions ev;
@@ -113,6 +119,7 @@ int main(int argc, char** argv) {
     replay->add_option("--export", rp.exports, "scan export folder (default: <storage.state_dir>/exports)");
     replay->add_option("--track-method", rp.track_method, "bed (default) or iou (the paper's)")
         ->check(CLI::IsMember({"bed", "iou"}));
+    replay->add_option("--depth", rp.depth, depth_help)->check(CLI::IsMember({"synthetic", "stereo"}));
     replay->add_option("--threads", rp.threads, "frame decoding threads (0: all cores)")->check(CLI::Range(0, 256));
 
     app::QueryOptions q;

@@ -163,7 +163,15 @@ SegmentSettings parse_segment(const YamlMap& y) {
     s.split_min_dynamic_mm = y.number("split_min_dynamic_mm", 0.0, 100.0, s.split_min_dynamic_mm);
     s.reclaim_grow_mm = y.number("reclaim_grow_mm", 0.0, 20.0, s.reclaim_grow_mm);
     s.max_unmeasured_share = y.number("max_unmeasured_share", 0.0, 1.0, s.max_unmeasured_share);
-    s.far_side_loss_share = y.number("far_side_loss_share", 0.0, 1.0, s.far_side_loss_share);
+    if (y.is_map("far_side_loss_share")) {
+        const YamlMap share = y.map("far_side_loss_share");
+        s.far_side_loss_share_stereo = share.number("stereo", 0.0, 1.0, s.far_side_loss_share_stereo);
+        s.far_side_loss_share_synthetic = share.number("synthetic", 0.0, 1.0, s.far_side_loss_share_synthetic);
+        share.reject_unknown_keys();
+    } else if (y.has("far_side_loss_share")) {
+        // One number, as configs before the per-engine shares had it: every engine.
+        s.far_side_loss_share_stereo = s.far_side_loss_share_synthetic = y.number("far_side_loss_share", 0.0, 1.0);
+    }
     s.cap_top_smooth_mm = y.number("cap_top_smooth_mm", 0.0, 50.0, s.cap_top_smooth_mm);
     s.smooth_sigma_mm = y.number("smooth_sigma_mm", 0.1, 20.0, s.smooth_sigma_mm);
     s.edge_distance_weight = y.number("edge_distance_weight", 0.0, 10.0, s.edge_distance_weight);
@@ -341,6 +349,10 @@ Config load_config(const std::filesystem::path& file) {
 }
 
 Config default_config() { return parse_config(embedded_sim_yaml(), "<embedded config/sim.yaml>"); }
+
+std::string depth_engine(const Config& config) {
+    return config.camera.backend == "zed" ? "stereo" : config.simulator.depth;
+}
 
 Config config_from_option(const std::optional<std::filesystem::path>& file) {
     return file ? load_config(*file) : default_config();

@@ -48,7 +48,7 @@ pipeline::StitchConfig to_pipeline(const StitchSettings& s) {
     return c;
 }
 
-pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
+pipeline::SegmentConfig to_pipeline(const SegmentSettings& s, const std::string& depth_engine) {
     pipeline::SegmentConfig c;
     c.method = s.method == "rd-guidenet" ? pipeline::SegmentMethod::RdGuideNet : pipeline::SegmentMethod::Watershed;
     c.max_cap_diameter_mm = s.max_cap_diameter_mm;
@@ -59,7 +59,7 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s) {
     c.split_min_dynamic_mm = s.split_min_dynamic_mm;
     c.reclaim_grow_mm = s.reclaim_grow_mm;
     c.max_unmeasured_share = s.max_unmeasured_share;
-    c.far_side_loss_share = s.far_side_loss_share;
+    c.far_side_loss_share = depth_engine == "stereo" ? s.far_side_loss_share_stereo : s.far_side_loss_share_synthetic;
     c.cap_top_smooth_mm = s.cap_top_smooth_mm;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;

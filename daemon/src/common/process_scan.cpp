@@ -66,7 +66,7 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     }
 
     const auto t_segment = Clock::now();
-    const pipeline::SegmentConfig segment_config = to_pipeline(config.segment);
+    const pipeline::SegmentConfig segment_config = to_pipeline(config.segment, depth_engine(config));
     out.segmentation = pipeline::segment(out.mosaic.rgb, out.mosaic.height_mm, out.mosaic.raster, segment_config);
     // Our tracker's prior: caps the previous scan told apart stay apart, and
     // a cap that still stands where the previous scan saw it is still there.

@@ -506,7 +506,7 @@ int main(int argc, char** argv) {
         };
         {
         storage::GrowthDb e2e_db = storage::GrowthDb::open(e2e_dir / "growth.db");
-        const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment);
+        const pipeline::SegmentConfig ours_config = app::to_pipeline(config.segment, app::depth_engine(config));
         pipeline::SegmentConfig paper_config = ours_config;
         paper_config.method = pipeline::SegmentMethod::RdGuideNet;
         for (int k = 0; k < scans; ++k) {

@@ -139,6 +139,7 @@ int run_generalise(const Config& base, const GeneraliseOptions& opt) {
             Config config = base;
             ReplayOptions rp;
             rp.capture_set = sim.out;
+            rp.depth = sim.depth; // what made the frames, as a rig knows its camera
             rp.quiet = true;
             const std::string method = ours_method ? "capwatch" : "paper";
             rp.db = dir / (method + ".db");

@@ -32,6 +32,7 @@ public:
     const std::string& source() const { return m_source; }
     const std::string& path() const { return m_path; }
     bool has(const std::string& key) const;
+    bool is_map(const std::string& key) const; // present, and a mapping
 
     double number(const std::string& key, double min, double max) const;
     double number(const std::string& key, double min, double max, double fallback) const;

@@ -117,9 +117,12 @@ segment:
   reclaim_grow_mm: 2.0     # a cap the previous scan saw, found again where it stood, may grow this much
   max_unmeasured_share: 0.5  # an instance with more of its cells unmeasured (no depth, or filled
                              #   in from neighbours) stands on missing depth: not a cap
-  far_side_loss_share: 0.106   # a cap side seen obliquely loses this x its height x the view's tangent
-                               #   of outline to the stereo's occlusion; centre and diameter make it up
-                               #   (0: off). Fitted on simulator seeds 101-103; measure it on a new depth engine
+  far_side_loss_share:     # a cap side seen obliquely loses this x its height x the view's tangent of
+                           #   outline to the stereo's occlusion; centre and diameter make it up (0: off).
+                           #   It is the depth engine's (camera.backend zed, or simulator.depth):
+    stereo: 0.0            #   the zed backend's matcher keeps the far sides (seeds 101 and 317: the
+                           #   bed's two sides level to 0.2-0.3 mm at 0, 1.2 mm apart at 0.106)
+    synthetic: 0.106       #   the simulator's model drops them: fitted on its seeds 101-103
   cap_top_smooth_mm: 5.0      # a cap's top is taken on heights averaged over this box (noise lifts the raw top)
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls

@@ -52,6 +52,7 @@ struct SegmentOptions {
     std::filesystem::path input;           // a scan folder, or a capture set (every scan)
     std::filesystem::path out;             // export root: <out>/<scan_id>/
     std::optional<std::string> method;     // overrides segment.method
+    std::optional<std::string> depth;      // the frames' depth engine: overrides simulator.depth
     int threads = 0;                       // frame decoding threads (0: all cores)
 };
 
@@ -71,6 +72,7 @@ struct ReplayOptions {
     std::optional<std::filesystem::path> db;       // default: <state_dir>/growth.db
     std::optional<std::filesystem::path> exports;  // default: <state_dir>/exports
     std::optional<std::string> track_method;       // bed | iou (the paper's)
+    std::optional<std::string> depth;              // the frames' depth engine: overrides simulator.depth
     int threads = 0;
     bool quiet = false;                            // no line per scan (the bench's suites)
 };

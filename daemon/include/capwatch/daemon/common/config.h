@@ -112,7 +112,10 @@ struct SegmentSettings {
     double split_min_dynamic_mm = 0.5;
     double reclaim_grow_mm = 2.0;
     double max_unmeasured_share = 0.5;
-    double far_side_loss_share = 0.106;
+    // refit_far_sides()'s share, by the depth engine that made the frames
+    // (depth_engine() below); each is measured on that engine's frames.
+    double far_side_loss_share_stereo = 0.0;
+    double far_side_loss_share_synthetic = 0.106;
     double cap_top_smooth_mm = 5.0;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
@@ -241,5 +244,10 @@ Config default_config();
 const std::string& embedded_sim_yaml();
 // --config FILE if given, else the embedded default.
 Config config_from_option(const std::optional<std::filesystem::path>& file);
+
+// The depth engine that makes the frames, or made a replayed set's:
+// "stereo" (the zed backend's matcher: camera.backend zed, or
+// simulator.depth stereo) or "synthetic" (the simulator's model).
+std::string depth_engine(const Config& config);
 
 } // namespace capwatch::app

@@ -19,7 +19,8 @@ namespace capwatch::app {
 pipeline::PinholeCamera to_pipeline(const storage::CameraInfo& camera);
 pipeline::BedRegion to_pipeline(const storage::BedInfo& bed);
 pipeline::StitchConfig to_pipeline(const StitchSettings& settings);
-pipeline::SegmentConfig to_pipeline(const SegmentSettings& settings);
+// `depth_engine` (depth_engine()) picks the settings measured on that engine.
+pipeline::SegmentConfig to_pipeline(const SegmentSettings& settings, const std::string& depth_engine);
 storage::RasterInfo to_storage(const pipeline::Raster& raster);
 drivers::RailOptions to_drivers(const RailConfig& rail);
 drivers::LightOptions to_drivers(const LightConfig& light);

@@ -470,15 +470,42 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
         Segmentation s = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(s, halves, pin_new, m.raster, config) == 0);
         CHECK(s.caps.size() == 1);
-        // It is the missing dome that decides: asked for none, it splits.
+        // It is the missing dome that decides: asked for none, and with
+        // the one-disc test off, it splits.
         SegmentConfig lax = config;
         lax.split_min_dynamic_mm = 0.0;
+        lax.merge_solidity = 1.01;
         Segmentation cut = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(cut, halves, pin_new, m.raster, lax) == 1);
-        // With both halves established (an over-split that lasted), the
-        // shape test still has its say; two half discs are cap-shaped, so:
+    }
+    SECTION("halves that together are one disc stay one cap, even established: an over-split does not live on") {
+        const cv::Mat1i halves = cut_cap(truth, cv::Rect(50, 0, truth.cols, truth.rows));
+        Segmentation s = segmentation_of(one, height, m.raster);
+        CHECK(split_by_previous(s, halves, both, m.raster, config) == 0);
+        CHECK(s.caps.size() == 1);
+        // It is the disc that decides: two half discs are cap-shaped, so
+        // with that test off they split.
+        SegmentConfig lax = config;
+        lax.merge_solidity = 1.01;
         Segmentation again = segmentation_of(one, height, m.raster);
-        CHECK(split_by_previous(again, halves, both, m.raster, config) == 1);
+        CHECK(split_by_previous(again, halves, both, m.raster, lax) == 1);
+    }
+    SECTION("two instances whose line runs through a previous cap are drawn again where the last scan saw them") {
+        // The flood's line wandered into the big cap (on stereo's flat
+        // patches it can): one instance holds most of its left side, the
+        // other the rest with the pin. Neither holds most of two caps.
+        cv::Mat1i wandered = merged.clone();
+        wandered(cv::Rect(52, 0, truth.cols - 52, truth.rows)).setTo(2, merged(cv::Rect(52, 0, truth.cols - 52, truth.rows)) == 1);
+        Segmentation s = segmentation_of(wandered, height, m.raster);
+        REQUIRE(s.caps.size() == 2);
+        CHECK(split_by_previous(s, truth, both, m.raster, config) == 1);
+        REQUIRE(s.caps.size() == 2);
+        for (int id = 1; id <= 2; ++id) {
+            const int l = capwatch::testing::label_on(s.labels, truth, id);
+            REQUIRE(l > 0);
+            CHECK(capwatch::testing::iou_of(s.labels, l, truth, id) > 0.85);
+        }
+        require_measured_as_final(s, m.raster);
     }
     SECTION("a sliver is not a cap: the instance stays whole") {
         // A strip 4 mm wide and 28 mm long across the cap: big enough to
@@ -487,9 +514,11 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
         Segmentation s = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(s, sliver, both, m.raster, config) == 0);
         CHECK(s.caps.size() == 1);
-        // It is the shape that decides: allowed any elongation, it splits.
+        // It is the shape that decides: allowed any elongation (and with
+        // the one-disc test off, as the sliver and the rest are the disc), it splits.
         SegmentConfig lax = config;
         lax.max_elongation = 10.0;
+        lax.merge_solidity = 1.01;
         Segmentation again = segmentation_of(one, height, m.raster);
         CHECK(split_by_previous(again, sliver, both, m.raster, lax) == 1);
     }

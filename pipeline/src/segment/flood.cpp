@@ -274,14 +274,7 @@ cv::Mat flood_instances(const cv::Mat1f& height, const cv::Mat1b& mask, const Se
             for (const auto* list : {&a, &b})
                 for (const int i : *list)
                     m(i / w - y0 + 1, i % w - x0 + 1) = 255;
-            std::vector<std::vector<cv::Point>> contours;
-            cv::findContours(m, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
-            if (contours.size() != 1)
-                return 0.0; // not even connected as one piece
-            std::vector<cv::Point> hull;
-            cv::convexHull(contours[0], hull);
-            const double hull_area = cv::contourArea(hull);
-            return hull_area > 0 ? cv::contourArea(contours[0]) / hull_area : 0.0;
+            return solidity_of(m);
         };
         auto low_dynamic = [&](size_t a, size_t b, float s) {
             return std::min(peak[a], peak[b]) - s < config.shape_dynamic_mm;

@@ -134,6 +134,11 @@ LabelBoxes label_boxes(const cv::Mat1i& labels, int count);
 // The highest label of a CV_32S label image (0 when it has none).
 int max_label(const cv::Mat1i& labels);
 
+// Area over convex hull of the 255 pixels of `mask`, which must be one
+// piece clear of the border (0 otherwise): a disc of pixels is ~0.975, two
+// touching caps leave a waist.
+double solidity_of(const cv::Mat1b& mask);
+
 // The smallest cap's area, in pixels of `raster`.
 int min_cap_px(const Raster& raster, const SegmentConfig& config);
 

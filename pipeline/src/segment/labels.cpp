@@ -67,6 +67,17 @@ LabelBoxes label_boxes(const cv::Mat1i& labels, int count) {
     return b;
 }
 
+double solidity_of(const cv::Mat1b& mask) {
+    std::vector<std::vector<cv::Point>> contours;
+    cv::findContours(mask, contours, cv::RETR_EXTERNAL, cv::CHAIN_APPROX_SIMPLE);
+    if (contours.size() != 1)
+        return 0.0;
+    std::vector<cv::Point> hull;
+    cv::convexHull(contours[0], hull);
+    const double hull_area = cv::contourArea(hull);
+    return hull_area > 0 ? cv::contourArea(contours[0]) / hull_area : 0.0;
+}
+
 int max_label(const cv::Mat1i& labels) {
     double hi = 0;
     cv::minMaxLoc(labels, nullptr, &hi);

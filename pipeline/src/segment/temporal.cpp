@@ -38,27 +38,60 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
                 ++inter[uint64_t(uint32_t(cr[x])) << 32 | uint32_t(pr[x])];
         }
     }
-    // Instances that hold most of two or more previous caps.
-    std::map<int, std::vector<int>> covered; // instance -> previous labels it holds
+    // Instances that hold most of two or more previous caps; or touching
+    // instances that do together, where the flood drew the line between
+    // them through a previous cap (on stereo's flat patches it can wander
+    // deep into a neighbour, leaving no instance with most of that cap).
+    const int count = static_cast<int>(seg.caps.size());
+    UnionFind group(count + 1);
+    // Instances that each hold a quarter of one previous cap or more are
+    // one group; its root is its lowest label, whatever the order below.
+    std::unordered_map<int, int> holder; // previous label -> an instance holding a quarter of it
     for (const auto& [key, n] : inter) {
         const int cur = static_cast<int>(key >> 32), p = static_cast<int>(key & 0xffffffffu);
+        if (prev_area[p] < min_px || 4 * n < prev_area[p])
+            continue;
+        const auto [it, fresh] = holder.try_emplace(p, cur);
+        if (fresh)
+            continue;
+        const int a = group.find(it->second), b = group.find(cur);
+        group.parent[static_cast<size_t>(std::max(a, b))] = std::min(a, b);
+    }
+    std::map<int, std::vector<int>> members; // group root -> its instances
+    for (int l = 1; l <= count; ++l)
+        members[group.find(l)].push_back(l);
+    std::unordered_map<uint64_t, int> group_inter;
+    for (const auto& [key, n] : inter)
+        group_inter[uint64_t(uint32_t(group.find(static_cast<int>(key >> 32)))) << 32 | (key & 0xffffffffu)] += n;
+    std::map<int, std::vector<int>> covered; // group root -> previous labels it holds
+    for (const auto& [key, n] : group_inter) {
+        const int g = static_cast<int>(key >> 32), p = static_cast<int>(key & 0xffffffffu);
         const int pa = prev_area[p];
         if (pa >= min_px && 2 * n >= pa)
-            covered[cur].push_back(p);
+            covered[g].push_back(p);
     }
-    int next_label = static_cast<int>(seg.caps.size()) + 1;
+    int next_label = count + 1;
     int splits = 0;
     std::vector<int> changed;
-    const LabelBoxes boxes = label_boxes(labels, static_cast<int>(seg.caps.size()));
+    const LabelBoxes boxes = label_boxes(labels, count);
+    std::vector<int> root_of(static_cast<size_t>(count) + 1, 0);
+    for (int l = 1; l <= count; ++l)
+        root_of[static_cast<size_t>(l)] = group.find(l);
     // Not a structured binding: clang 14 (make fuzz) cannot capture one in
     // the lambda below.
     for (auto& entry : covered) {
         const auto cur = entry.first;
         auto& prevs = entry.second;
-        if (prevs.size() < 2)
+        const std::vector<int>& mine = members[cur];
+        // Never fewer pieces than instances: this stage only takes apart.
+        if (prevs.size() < 2 || prevs.size() < mine.size())
             continue;
         std::sort(prevs.begin(), prevs.end());
-        const cv::Rect box = boxes.box[static_cast<size_t>(cur)];
+        cv::Rect box = boxes.box[static_cast<size_t>(mine.front())];
+        for (const int l : mine)
+            box |= boxes.box[static_cast<size_t>(l)];
+        // (Labels past `count` are pieces of groups already split.)
+        const auto in_group = [&](int l) { return l > 0 && l <= count && root_of[static_cast<size_t>(l)] == cur; };
         // Markers: each previous cap's pixels inside the instance, less a
         // one-pixel rim where it touched its neighbour.
         cv::Mat1i piece(box.size(), 0);
@@ -66,7 +99,7 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
             cv::Mat1b m(box.size(), uint8_t{0});
             for (int y = 0; y < box.height; ++y)
                 for (int x = 0; x < box.width; ++x)
-                    m(y, x) = labels(box.y + y, box.x + x) == cur && prev(box.y + y, box.x + x) == prevs[k] ? 255 : 0;
+                    m(y, x) = in_group(labels(box.y + y, box.x + x)) && prev(box.y + y, box.x + x) == prevs[k] ? 255 : 0;
             cv::Mat1b eroded;
             cv::erode(m, eroded, cv::Mat());
             if (cv::countNonZero(eroded) > 0)
@@ -82,7 +115,7 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
         };
         std::priority_queue<Item> queue;
         const auto inside = [&](int x, int y) {
-            return x >= 0 && y >= 0 && x < box.width && y < box.height && labels(box.y + y, box.x + x) == cur;
+            return x >= 0 && y >= 0 && x < box.width && y < box.height && in_group(labels(box.y + y, box.x + x));
         };
         const auto push_neighbours = [&](int x, int y) {
             static constexpr int d[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
@@ -128,6 +161,7 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
         // in two has the cut across its top: the new piece has no dynamic,
         // and the cap stays whole, so an over-split does not live on.)
         std::vector<float> peak(prevs.size() + 1, -1e9f), saddle(prevs.size() + 1, -1e9f);
+        std::map<std::pair<int, int>, float> pair_saddle; // (lower piece, higher piece) -> highest meeting level
         for (int y = 0; y < box.height; ++y)
             for (int x = 0; x < box.width; ++x) {
                 if (!inside(x, y))
@@ -135,12 +169,17 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
                 const int k = piece(y, x);
                 const float level = seg.flood_height(box.y + y, box.x + x);
                 peak[static_cast<size_t>(k)] = std::max(peak[static_cast<size_t>(k)], level);
-                const bool meets = (inside(x + 1, y) && piece(y, x + 1) != k) ||
-                                   (inside(x - 1, y) && piece(y, x - 1) != k) ||
-                                   (inside(x, y + 1) && piece(y + 1, x) != k) ||
-                                   (inside(x, y - 1) && piece(y - 1, x) != k);
-                if (meets)
+                static constexpr int d[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+                for (const auto& dd : d) {
+                    const int nx = x + dd[0], ny = y + dd[1];
+                    if (!inside(nx, ny) || piece(ny, nx) == k)
+                        continue;
                     saddle[static_cast<size_t>(k)] = std::max(saddle[static_cast<size_t>(k)], level);
+                    const auto key = std::minmax(k, piece(ny, nx));
+                    auto [it, fresh] = pair_saddle.try_emplace(key, level);
+                    if (!fresh)
+                        it->second = std::max(it->second, level);
+                }
             }
         bool domes = true;
         for (size_t k = 1; k <= prevs.size(); ++k) {
@@ -149,6 +188,26 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
             domes = domes && (vouched || peak[k] - saddle[k] >= config.split_min_dynamic_mm);
         }
         if (!domes)
+            continue;
+        // Two pieces that together are one disc are one cap, as the flood's
+        // shape pass has it, established or not. Stereo's flat-topped big
+        // caps flood in pieces now and then, and a split made once would
+        // live on (tuning seeds 313, 316 and 317: every pair of touching
+        // instances whose union passed merge_solidity was one cap cut in two).
+        bool one_disc = false;
+        for (const auto& [pair, level] : pair_saddle) {
+            const auto [a, b] = pair;
+            if (one_disc || std::min(peak[static_cast<size_t>(a)], peak[static_cast<size_t>(b)]) - level >=
+                                config.shape_dynamic_mm)
+                continue;
+            cv::Mat1b both(box.height + 2, box.width + 2, uint8_t{0});
+            for (int y = 0; y < box.height; ++y)
+                for (int x = 0; x < box.width; ++x)
+                    if (inside(x, y) && (piece(y, x) == a || piece(y, x) == b))
+                        both(y + 1, x + 1) = 255;
+            one_disc = solidity_of(both) >= config.merge_solidity;
+        }
+        if (one_disc)
             continue;
         // And each piece is shaped like a cap, as the flood's instances must
         // be (a sliver cut off a cap's side is not one).
@@ -163,13 +222,16 @@ int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const s
                      m.visible_diameter_mm <= 1.5 * config.max_cap_diameter_mm;
         if (!shaped)
             continue;
+        // The pieces take the group's labels first, then new ones.
+        std::vector<int> label_of(prevs.size() + 1, 0);
+        for (size_t k = 1; k <= prevs.size(); ++k) {
+            label_of[k] = k <= mine.size() ? mine[k - 1] : next_label++;
+            changed.push_back(label_of[k]);
+        }
         for (int y = 0; y < box.height; ++y)
             for (int x = 0; x < box.width; ++x)
-                if (inside(x, y) && piece(y, x) > 1)
-                    labels(box.y + y, box.x + x) = next_label + piece(y, x) - 2;
-        changed.push_back(cur);
-        for (size_t k = 1; k < prevs.size(); ++k)
-            changed.push_back(next_label++);
+                if (inside(x, y))
+                    labels(box.y + y, box.x + x) = label_of[static_cast<size_t>(piece(y, x))];
         ++splits;
     }
     if (splits == 0)

@@ -237,16 +237,21 @@ std::vector<CapMeasurement> measure_caps(const cv::Mat& labels, const cv::Mat1f&
 
 // Temporal split (beyond the paper): mushrooms neither move nor merge, so
 // an instance that covers most of two or more instances of the previous
-// scan is caps the flood could not tell apart this time (a pin beside a
-// cap whose union looks like one disc; two caps grown into each other's
-// shade). It is split by a marker watershed on the flood surface, from the
-// previous instances' pixels inside it, and its pieces are measured again.
-// `previous_labels`: the previous scan's labels on the same raster (CV_32S;
-// empty: nothing to do). Pieces under `min_cap_area_mm2` undo the split.
-// A piece from a previous cap that was not `established` (found in two
-// scans or more: a one-scan over-split is not) must also show a dome of its
-// own, `split_min_dynamic_mm` above where it meets the others. Returns the
-// number of instances split. Watershed segmentations only.
+// scan is caps the flood could not tell apart this time (a pin in a big
+// cap's shade; two caps grown into each other). So are touching instances
+// that cover them together, where the flood's line between them runs
+// through a previous cap. The instance (or group) is split by a marker
+// watershed on the flood surface, from the previous instances' pixels
+// inside it, and its pieces are measured again. `previous_labels`: the
+// previous scan's labels on the same raster (CV_32S; empty: nothing to do).
+// The split is undone by a piece under `min_cap_area_mm2`, a piece not
+// shaped like a cap, or two pieces that together are one disc (the flood's
+// shape test: `shape_dynamic_mm`, `merge_solidity`). A piece from a
+// previous cap that was not `established` (found in two scans or more: a
+// one-scan over-split is not) must also show a dome of its own,
+// `split_min_dynamic_mm` above where it meets the others. Never makes
+// fewer instances than it was given. Returns the number of instances (or
+// groups) split. Watershed segmentations only.
 int split_by_previous(Segmentation& seg, const cv::Mat& previous_labels, const std::vector<char>& established,
                       const Raster& raster, const SegmentConfig& config);
 

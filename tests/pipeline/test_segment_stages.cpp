@@ -440,6 +440,14 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
     const cv::Mat1i merged = cv::Mat1i(truth > 0) / 255, one = cv::Mat1i(truth == 1) / 255;
     const std::vector<char> both = {0, 1, 1}, pin_new = {0, 1, 0};
     SegmentConfig config;
+    // A previous scan that cut the big cap in two through its top.
+    const cv::Mat1i halves = cut_cap(truth, cv::Rect(50, 0, truth.cols, truth.rows));
+    const auto splits_of_halves = [&](const std::vector<char>& established, const SegmentConfig& c) {
+        Segmentation s = segmentation_of(one, height, m.raster);
+        const int splits = split_by_previous(s, halves, established, m.raster, c);
+        CHECK(s.caps.size() == 1 + static_cast<size_t>(splits));
+        return splits;
+    };
 
     SECTION("both caps established: split into the two, each close to its truth") {
         Segmentation s = segmentation_of(merged, height, m.raster);
@@ -465,30 +473,21 @@ TEST_CASE("temporal split: a pin merged into its neighbour is taken apart where 
         CHECK(apart.caps.size() == 2);
     }
     SECTION("a one-scan piece must show a dome of its own: halves of one cap stay one cap") {
-        // The previous scan cut the big cap in two through its top.
-        const cv::Mat1i halves = cut_cap(truth, cv::Rect(50, 0, truth.cols, truth.rows));
-        Segmentation s = segmentation_of(one, height, m.raster);
-        CHECK(split_by_previous(s, halves, pin_new, m.raster, config) == 0);
-        CHECK(s.caps.size() == 1);
+        CHECK(splits_of_halves(pin_new, config) == 0);
         // It is the missing dome that decides: asked for none, and with
         // the one-disc test off, it splits.
         SegmentConfig lax = config;
         lax.split_min_dynamic_mm = 0.0;
         lax.merge_solidity = 1.01;
-        Segmentation cut = segmentation_of(one, height, m.raster);
-        CHECK(split_by_previous(cut, halves, pin_new, m.raster, lax) == 1);
+        CHECK(splits_of_halves(pin_new, lax) == 1);
     }
     SECTION("halves that together are one disc stay one cap, even established: an over-split does not live on") {
-        const cv::Mat1i halves = cut_cap(truth, cv::Rect(50, 0, truth.cols, truth.rows));
-        Segmentation s = segmentation_of(one, height, m.raster);
-        CHECK(split_by_previous(s, halves, both, m.raster, config) == 0);
-        CHECK(s.caps.size() == 1);
+        CHECK(splits_of_halves(both, config) == 0);
         // It is the disc that decides: two half discs are cap-shaped, so
         // with that test off they split.
         SegmentConfig lax = config;
         lax.merge_solidity = 1.01;
-        Segmentation again = segmentation_of(one, height, m.raster);
-        CHECK(split_by_previous(again, halves, both, m.raster, lax) == 1);
+        CHECK(splits_of_halves(both, lax) == 1);
     }
     SECTION("two instances whose line runs through a previous cap are drawn again where the last scan saw them") {
         // The flood's line wandered into the big cap (on stereo's flat

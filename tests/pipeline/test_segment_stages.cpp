@@ -230,7 +230,7 @@ TEST_CASE("flood: touching caps part at their crease, depth noise does not split
     CHECK(markers == 1);
 }
 
-TEST_CASE("flood: a cap stereo left in three flat-topped pieces is one cap; three caps in a row stay three",
+TEST_CASE("flood: a cap stereo left in three flat-topped pieces is one cap, and three caps in a row stay three",
           "[segment]") {
     // The flood surface of a big cap whose top stereo read as a crater: a
     // middle and two pieces of its ring, each peak 4 mm over its saddle

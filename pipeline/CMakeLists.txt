@@ -12,6 +12,7 @@ add_library(capwatch_pipeline STATIC
   src/segment/unmeasured.cpp
   src/segment/far_side.cpp
   src/segment/cap_top.cpp
+  src/segment/shading.cpp
   src/segment/paper.cpp
   src/segment/flood.cpp
   src/segment/temporal.cpp

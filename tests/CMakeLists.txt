@@ -50,7 +50,7 @@ capwatch_add_test(test_storage
           storage/test_growth_db.cpp storage/test_outbox.cpp storage/test_retention.cpp storage/test_runs.cpp
   LIBS capwatch::storage nlohmann_json::nlohmann_json SQLite::SQLite3)
 capwatch_add_test(test_pipeline
-  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_rig_solve.cpp pipeline/test_segment_stages.cpp
+  SOURCES pipeline/test_stitch_stages.cpp pipeline/test_stitch_plane.cpp pipeline/test_rig_solve.cpp pipeline/test_segment_stages.cpp pipeline/test_shading.cpp
           pipeline/test_segment_input.cpp pipeline/test_track.cpp
   LIBS capwatch::pipeline)
 capwatch_add_test(test_drivers

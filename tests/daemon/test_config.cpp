@@ -1,4 +1,5 @@
 #include "capwatch/daemon/common/config.h"
+#include "capwatch/daemon/common/convert.h"
 #include "capwatch/storage/errors.h"
 
 #include "temp_dir.h"
@@ -56,6 +57,21 @@ TEST_CASE("The far-side share is the depth engine's: a map by engine, or one num
                       Contains("o.yaml:3:5") && Contains("segment.far_side_loss_share.sgbm: unknown key"));
     CHECK_THROWS_WITH(parse_config("segment:\n  far_side_loss_share:\n    stereo: 2\n", "p.yaml"),
                       Contains("segment.far_side_loss_share.stereo") && Contains("[0, 1]"));
+}
+
+TEST_CASE("The shading correction's settings reach the pipeline, and bad ones are named", "[config]") {
+    const Config c = parse_config("segment:\n  shading_max_shift_mm: 0.8\n  shading_min_cap_area_mm2: 200\n"
+                                  "  shading_min_caps: 20\n",
+                                  "s.yaml");
+    const capwatch::pipeline::SegmentConfig p = to_pipeline(c.segment, depth_engine(c));
+    CHECK(p.shading_max_shift_mm == Approx(0.8));
+    CHECK(p.shading_min_cap_area_mm2 == Approx(200.0));
+    CHECK(p.shading_min_caps == 20);
+    CHECK(to_pipeline(default_config().segment, "synthetic").shading_max_shift_mm == Approx(1.5));
+    CHECK_THROWS_WITH(parse_config("segment:\n  shading_min_caps: 0\n", "w.yaml"),
+                      Contains("segment.shading_min_caps"));
+    CHECK_THROWS_WITH(parse_config("segment:\n  shading_max_shift_mm: -1\n", "x.yaml"),
+                      Contains("segment.shading_max_shift_mm") && Contains("[0, 10]"));
 }
 
 TEST_CASE("The Jetson deployment config is valid", "[config]") {

@@ -124,6 +124,55 @@ std::vector<SideBias> side_bias(long long seed, const std::string& depth, const 
     return out;
 }
 
+// Mean y error (export - truth) of matched caps, with correct_shading() on or off.
+struct Lean {
+    double y_mm = 0;
+    size_t caps = 0;
+    pipeline::ShadingShift shading;
+    std::string stitch_report;
+};
+
+std::vector<Lean> y_lean(long long seed, const std::vector<double>& max_shifts_mm) {
+    app::Config config = app::default_config();
+    config.simulator.seed = seed;
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    const auto info = app::capture_info(config, "");
+    const app::SimulatedScan scan = sim.scan(1, 31.0, 0);
+    std::vector<pipeline::Frame> frames;
+    for (const auto& f : scan.frames)
+        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
+    std::map<int, double> gt_y;
+    for (const auto& m : truth.mushrooms)
+        gt_y[m.id] = m.y_mm;
+    storage::ScanInfo si;
+    si.scan_id = "000001";
+    si.started_at = "2025-03-18T08:00:00Z";
+    std::vector<Lean> out;
+    for (const double max_shift : max_shifts_mm) {
+        config.segment.shading_max_shift_mm = max_shift;
+        const app::ProcessedScan p =
+            app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
+        const app::ScanScore s = app::score_scan(truth, p.exported);
+        std::map<int, double> found_y;
+        for (const auto& m : p.exported.mushrooms)
+            found_y[m.id] = m.y_mm;
+        Lean l;
+        for (const auto& [g, e] : s.matches) {
+            l.y_mm += found_y[e] - gt_y[g];
+            ++l.caps;
+        }
+        l.y_mm /= static_cast<double>(std::max<size_t>(1, l.caps));
+        l.shading = p.shading;
+        l.stitch_report = p.exported.stitch_report;
+        UNSCOPED_INFO("shading_max_shift_mm " << max_shift << ": mean y error " << l.y_mm << " mm over " << l.caps
+                      << " caps; measured " << p.shading.y_mm << " mm on " << p.shading.caps << " free caps"
+                      << (p.shading.applied ? ", applied" : ""));
+        out.push_back(l);
+    }
+    return out;
+}
+
 double mean(const std::vector<double>& v) {
     double s = 0;
     for (const double e : v)
@@ -210,6 +259,25 @@ TEST_CASE("On the zed backend's stereo depth the far sides are not lost: its own
     CHECK(std::abs(b[0].minus_x_mm - b[0].plus_x_mm) < 0.7);
     // The synthetic engine's share pushes them apart on these frames (1.50 mm).
     CHECK(b[1].plus_x_mm - b[1].minus_x_mm > 1.0);
+}
+
+TEST_CASE("Centres do not lean toward the light: the scan's own free caps measure the pull", "[sim][segment-accuracy]") {
+    // The simulator's panel lights caps from -y (and +x): the lit rolled
+    // edge is bright past the rim, the shaded one as dark as the casing,
+    // so outlines and centres sit toward -y (tuning seeds 102 and 321-323:
+    // -0.2 to -0.35 mm). Seed 309 is the tests' own.
+    const std::vector<Lean> l = y_lean(309, {app::default_config().segment.shading_max_shift_mm, 0.0});
+    const Lean& corrected = l[0];
+    const Lean& raw = l[1];
+    REQUIRE(corrected.caps > 200);
+    CHECK(corrected.shading.applied);
+    CHECK(corrected.shading.caps >= 12);
+    CHECK(corrected.shading.y_mm > 0.15); // the pull, measured on depth, is toward -y ...
+    CHECK(raw.y_mm < -0.2);               // ... and shows in the truth without the correction
+    // Here -0.30 mm to -0.11 (the depth's edge reads the pull 0.19 mm).
+    CHECK(std::abs(corrected.y_mm) < 0.5 * std::abs(raw.y_mm));
+    CHECK_FALSE(raw.shading.applied);
+    CHECK(corrected.stitch_report.find("\"shading\"") != std::string::npos);
 }
 
 TEST_CASE("Dense bed (more clusters, more noise): the targets hold", "[sim][segment-accuracy]") {

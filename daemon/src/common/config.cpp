@@ -173,6 +173,9 @@ SegmentSettings parse_segment(const YamlMap& y) {
         s.far_side_loss_share_stereo = s.far_side_loss_share_synthetic = y.number("far_side_loss_share", 0.0, 1.0);
     }
     s.cap_top_smooth_mm = y.number("cap_top_smooth_mm", 0.0, 50.0, s.cap_top_smooth_mm);
+    s.shading_max_shift_mm = y.number("shading_max_shift_mm", 0.0, 10.0, s.shading_max_shift_mm);
+    s.shading_min_cap_area_mm2 = y.number("shading_min_cap_area_mm2", 0.0, 10000.0, s.shading_min_cap_area_mm2);
+    s.shading_min_caps = y.integer("shading_min_caps", 1, 100000, s.shading_min_caps);
     s.smooth_sigma_mm = y.number("smooth_sigma_mm", 0.1, 20.0, s.smooth_sigma_mm);
     s.edge_distance_weight = y.number("edge_distance_weight", 0.0, 10.0, s.edge_distance_weight);
     s.structure_run_mm = y.number("structure_run_mm", 10.0, 10000.0, s.structure_run_mm);

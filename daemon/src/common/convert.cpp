@@ -61,6 +61,9 @@ pipeline::SegmentConfig to_pipeline(const SegmentSettings& s, const std::string&
     c.max_unmeasured_share = s.max_unmeasured_share;
     c.far_side_loss_share = depth_engine == "stereo" ? s.far_side_loss_share_stereo : s.far_side_loss_share_synthetic;
     c.cap_top_smooth_mm = s.cap_top_smooth_mm;
+    c.shading_max_shift_mm = s.shading_max_shift_mm;
+    c.shading_min_cap_area_mm2 = s.shading_min_cap_area_mm2;
+    c.shading_min_caps = s.shading_min_caps;
     c.smooth_sigma_mm = s.smooth_sigma_mm;
     c.edge_distance_weight = s.edge_distance_weight;
     c.structure_run_mm = s.structure_run_mm;

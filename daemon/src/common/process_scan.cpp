@@ -81,6 +81,8 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     if (out.mosaic.method == pipeline::StitchMethod::Orthographic &&
         segment_config.method == pipeline::SegmentMethod::Watershed) {
         pipeline::measure_cap_tops(out.segmentation, out.mosaic.filled, out.mosaic.raster, segment_config);
+        out.shading = pipeline::correct_shading(out.segmentation, out.mosaic.height_mm, out.mosaic.filled,
+                                                out.mosaic.raster, segment_config);
         pipeline::refit_far_sides(out.segmentation, view_of(out.mosaic, camera, config.camera.baseline_mm),
                                   segment_config);
     }
@@ -119,7 +121,10 @@ ProcessedScan process_scan(const storage::ScanInfo& scan, const std::vector<pipe
     e.mosaic = out.mosaic.rgb;
     e.overlay = pipeline::draw_overlay(out.mosaic.rgb, out.segmentation.labels, drawn_ids);
     e.timing_ms = {{"load", load_ms}, {"stitch", stitch_ms}, {"segment", segment_ms}, {"track", track_ms}};
-    e.stitch_report = stitch_report(out.mosaic, scan.scan_id, config.stitch.method).dump(2) + "\n";
+    nlohmann::ordered_json report = stitch_report(out.mosaic, scan.scan_id, config.stitch.method);
+    // The segmentation's one view-wide correction sits with the rig's.
+    report["shading"] = {{"y_mm", out.shading.y_mm}, {"caps", out.shading.caps}, {"applied", out.shading.applied}};
+    e.stitch_report = report.dump(2) + "\n";
     for (const auto& w : out.mosaic.warnings)
         e.warnings.push_back("stitch: " + w);
     for (const auto& w : out.segmentation.warnings)

@@ -57,6 +57,10 @@ struct SegmentConfig {
                                          //   (0: no refit). Measured, not derived: the x errors of
                                          //   4204 caps, tuning seeds 101-103, fit 0.106 (0.111 on
                                          //   free caps, 0.101 in clusters)
+    double shading_max_shift_mm = 1.5;   // correct_shading(): the largest shift it applies (0: off);
+                                         //   more is no light's doing, and is reported, not applied
+    double shading_min_cap_area_mm2 = 150.0; // ... the free caps it measures the shift on: at least this big
+    int shading_min_caps = 12;           //   ... and at least this many of them, or nothing is moved
     double cap_top_smooth_mm = 5.0;      // measure_cap_tops(): heights are averaged over this box before
                                          //   the top is taken (0: the raw 97th percentile stands)
 
@@ -137,6 +141,13 @@ struct Segmentation {
     cv::Mat1f height;                   // watershed: height above the casing the caps were measured on ...
     cv::Mat1f flood_height;             //   ... and the surface the flood ran on (for split_by_previous)
     cv::Mat1b foreground;               //   ... and its foreground (for reclaim_previous), 255 = cap pixel
+};
+
+// What correct_shading() measured and did.
+struct ShadingShift {
+    double y_mm = 0.0;   // the depth's edges' middle minus the label's, along the rail (median over caps)
+    int caps = 0;        // caps it was measured on
+    bool applied = false;
 };
 
 // Called at each stage boundary with the name of the stage just finished, so
@@ -310,6 +321,27 @@ int refit_far_sides(Segmentation& seg, const ViewGeometry& view, const SegmentCo
 // refit_far_sides() (which scales with height). Returns the number of caps
 // measured.
 int measure_cap_tops(Segmentation& seg, const cv::Mat& filled, const Raster& raster, const SegmentConfig& config);
+
+// The light's pull along the rail (beyond the paper). The foreground test
+// takes a cap's edge where it is brighter than the casing, and the lit side
+// of a rolled edge is bright past the rim while the shaded side is as dark
+// as the casing, so every outline, and so every centre, sits a fraction of
+// a millimetre toward the light (0.2-0.35 mm on the simulator's panel).
+// Depth does not see the light. In each column through the middle three
+// fifths of a cap (at least `shading_min_cap_area_mm2`) whose two ends face
+// casing for kShadingMarginMm, the middle of the label's run is compared
+// with the middle of the run of depth above half the outline's height,
+// both ends on measured depth; a cap gives the mean of at least 5 columns.
+// The median over caps, when at least `shading_min_caps` give one, moves
+// every centre along the rail by that much. Only along the rail: across
+// it, the stereo baseline's far flanks (refit_far_sides) and the matcher's
+// fattening move the depth's own edge. Depth filtered with the image as
+// its guide (the zed backend's) takes the image's edges and reads ~0. A
+// shift over `shading_max_shift_mm` is warned about and not applied. Run it
+// on the final labels, before refit_far_sides(). Moves measurements, not
+// labels.
+ShadingShift correct_shading(Segmentation& seg, const cv::Mat& height_mm, const cv::Mat& filled, const Raster& raster,
+                             const SegmentConfig& config);
 
 const char* to_string(SegmentMethod method);
 

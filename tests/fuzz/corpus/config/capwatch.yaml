@@ -124,6 +124,10 @@ segment:
                            #   bed's two sides level to 0.2-0.3 mm at 0, 1.2 mm apart at 0.106)
     synthetic: 0.106       #   the simulator's model drops them: fitted on its seeds 101-103
   cap_top_smooth_mm: 5.0      # a cap's top is taken on heights averaged over this box (noise lifts the raw top)
+  shading_max_shift_mm: 1.5   # outlines sit toward the light; the depth's edges say how far along the rail,
+                              #   and every centre moves back (0: off). More than this is warned, not moved
+  shading_min_cap_area_mm2: 150.0  # ... measured on caps at least this big, where they face casing
+  shading_min_caps: 12        #   ... and on at least this many, or nothing moves
   smooth_sigma_mm: 1.0     # height smoothing before the flood
   structure_run_mm: 100.0  # level runs this long are bin rims or walls
   min_marker_separation_mm: 19.5   # rd-guidenet: closer depth peaks are one cap

@@ -117,6 +117,9 @@ struct SegmentSettings {
     double far_side_loss_share_stereo = 0.0;
     double far_side_loss_share_synthetic = 0.106;
     double cap_top_smooth_mm = 5.0;
+    double shading_max_shift_mm = 1.5;
+    double shading_min_cap_area_mm2 = 150.0;
+    int shading_min_caps = 12;
     double smooth_sigma_mm = 1.0;
     double edge_distance_weight = 1.0;
     double structure_run_mm = 100.0;

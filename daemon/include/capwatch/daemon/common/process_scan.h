@@ -19,6 +19,7 @@ struct ProcessedScan {
     pipeline::Segmentation segmentation;
     pipeline::TrackUpdate track;    // empty without a tracker
     storage::ScanExport exported;   // labels hold the tracker's ids (1..N in segmentation order without one)
+    pipeline::ShadingShift shading; // correct_shading(): the light's pull measured this scan
     std::string geometry_concern;   // the rig gate's (pipeline::rig_concern): empty when the geometry is sound
 };
 

@@ -17,6 +17,22 @@ using namespace capwatch;
 
 namespace {
 
+// The truth and export records of a scan's matches (IoU >= 0.5, as `capwatch eval` matches).
+using Matched = std::vector<std::pair<const storage::GtMushroom*, const storage::ExportMushroom*>>;
+
+Matched records_of(const storage::GroundTruth& truth, const storage::ScanExport& exported, const app::ScanScore& s) {
+    std::map<int, const storage::GtMushroom*> gt;
+    for (const auto& m : truth.mushrooms)
+        gt[m.id] = &m;
+    std::map<int, const storage::ExportMushroom*> found;
+    for (const auto& m : exported.mushrooms)
+        found[m.id] = &m;
+    Matched out;
+    for (const auto& [g, e] : s.matches)
+        out.emplace_back(gt.at(g), found.at(e));
+    return out;
+}
+
 struct Scored {
     app::EvalSummary ours, paper;
     // Diameter error of our matched caps by distance from the rail's axis.
@@ -49,15 +65,9 @@ Scored score(const char* scenario, long long seed, std::vector<double> times_h) 
             app::ScanScore s = app::score_scan(truth, p.exported);
             if (std::string(method) == "watershed") {
                 out.caps += p.exported.mushrooms.size();
-                std::map<int, const storage::GtMushroom*> gt;
-                for (const auto& m : truth.mushrooms)
-                    gt[m.id] = &m;
-                std::map<int, const storage::ExportMushroom*> found;
-                for (const auto& m : p.exported.mushrooms)
-                    found[m.id] = &m;
-                for (const auto& [g, e] : s.matches) {
-                    const double err = gt[g]->cap_diameter_mm - found[e]->cap_diameter_mm;
-                    (std::abs(gt[g]->x_mm) > 180 ? out.off_axis_error_mm : out.near_axis_error_mm).push_back(err);
+                for (const auto& [g, e] : records_of(truth, p.exported, s)) {
+                    const double err = g->cap_diameter_mm - e->cap_diameter_mm;
+                    (std::abs(g->x_mm) > 180 ? out.off_axis_error_mm : out.near_axis_error_mm).push_back(err);
                 }
                 out.ours.add(std::move(s));
             } else {
@@ -66,6 +76,36 @@ Scored score(const char* scenario, long long seed, std::vector<double> times_h) 
         }
     }
     return out;
+}
+
+// One simulated scan of `config`'s bed at `hour`, ready for process_scan().
+struct OneScan {
+    storage::CaptureInfo info;
+    std::vector<pipeline::Frame> frames;
+    storage::GroundTruth truth;
+    storage::ScanInfo si;
+
+    app::ProcessedScan process(const app::Config& config) const {
+        return app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
+    }
+
+    // Points into `p`.
+    Matched matched(const app::ProcessedScan& p) const {
+        return records_of(truth, p.exported, app::score_scan(truth, p.exported));
+    }
+};
+
+OneScan one_scan(const app::Config& config, double hour) {
+    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
+    OneScan o;
+    o.info = app::capture_info(config, "");
+    const app::SimulatedScan scan = sim.scan(1, hour, 0);
+    for (const auto& f : scan.frames)
+        o.frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
+    o.truth = sim.ground_truth(scan, std::nan(""));
+    o.si.scan_id = "000001";
+    o.si.started_at = "2025-03-18T08:00:00Z";
+    return o;
 }
 
 // Mean signed x error (export - truth) of matched caps beyond 180 mm on
@@ -80,32 +120,15 @@ std::vector<SideBias> side_bias(long long seed, const std::string& depth, const 
     app::Config config = app::default_config();
     config.simulator.seed = seed;
     config.simulator.depth = depth;
-    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
-    const auto info = app::capture_info(config, "");
-    const app::SimulatedScan scan = sim.scan(1, 32.0, 0);
-    std::vector<pipeline::Frame> frames;
-    for (const auto& f : scan.frames)
-        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
-    const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
-    std::map<int, double> gt_x;
-    for (const auto& m : truth.mushrooms)
-        gt_x[m.id] = m.x_mm;
-    storage::ScanInfo si;
-    si.scan_id = "000001";
-    si.started_at = "2025-03-18T08:00:00Z";
+    const OneScan scan = one_scan(config, 32.0);
     std::vector<SideBias> out;
     for (const double share : shares) {
         // Either engine's share: the config's own would be this depth's.
         config.segment.far_side_loss_share_stereo = config.segment.far_side_loss_share_synthetic = share;
-        const app::ProcessedScan p =
-            app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
-        const app::ScanScore s = app::score_scan(truth, p.exported);
-        std::map<int, double> found_x;
-        for (const auto& m : p.exported.mushrooms)
-            found_x[m.id] = m.x_mm;
+        const app::ProcessedScan p = scan.process(config);
         SideBias b;
-        for (const auto& [g, e] : s.matches) {
-            const double x = gt_x[g], err = found_x[e] - x;
+        for (const auto& [g, e] : scan.matched(p)) {
+            const double x = g->x_mm, err = e->x_mm - x;
             if (x < -180) {
                 b.minus_x_mm += err;
                 ++b.minus_caps;
@@ -135,38 +158,21 @@ struct Lean {
 std::vector<Lean> y_lean(long long seed, const std::vector<double>& max_shifts_mm) {
     app::Config config = app::default_config();
     config.simulator.seed = seed;
-    const app::ScanSimulator sim(config, app::scenario_of(config.simulator));
-    const auto info = app::capture_info(config, "");
-    const app::SimulatedScan scan = sim.scan(1, 31.0, 0);
-    std::vector<pipeline::Frame> frames;
-    for (const auto& f : scan.frames)
-        frames.push_back({f.image.rgb, f.image.depth, f.rail_mm});
-    const storage::GroundTruth truth = sim.ground_truth(scan, std::nan(""));
-    std::map<int, double> gt_y;
-    for (const auto& m : truth.mushrooms)
-        gt_y[m.id] = m.y_mm;
-    storage::ScanInfo si;
-    si.scan_id = "000001";
-    si.started_at = "2025-03-18T08:00:00Z";
+    const OneScan scan = one_scan(config, 31.0);
     std::vector<Lean> out;
     for (const double max_shift : max_shifts_mm) {
         config.segment.shading_max_shift_mm = max_shift;
-        const app::ProcessedScan p =
-            app::process_scan(si, frames, app::to_pipeline(info.camera), app::to_pipeline(info.bed), config, 0.0);
-        const app::ScanScore s = app::score_scan(truth, p.exported);
-        std::map<int, double> found_y;
-        for (const auto& m : p.exported.mushrooms)
-            found_y[m.id] = m.y_mm;
+        const app::ProcessedScan p = scan.process(config);
         Lean l;
-        for (const auto& [g, e] : s.matches) {
-            l.y_mm += found_y[e] - gt_y[g];
+        for (const auto& [g, e] : scan.matched(p)) {
+            l.y_mm += e->y_mm - g->y_mm;
             ++l.caps;
         }
         l.y_mm /= static_cast<double>(std::max<size_t>(1, l.caps));
         l.shading = p.shading;
         l.stitch_report = p.exported.stitch_report;
         UNSCOPED_INFO("shading_max_shift_mm " << max_shift << ": mean y error " << l.y_mm << " mm over " << l.caps
-                      << " caps; measured " << p.shading.y_mm << " mm on " << p.shading.caps << " free caps"
+                      << " caps; measured " << p.shading.y_mm << " mm on " << p.shading.caps << " caps"
                       << (p.shading.applied ? ", applied" : ""));
         out.push_back(l);
     }

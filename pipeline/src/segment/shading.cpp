@@ -17,10 +17,9 @@ ShadingShift correct_shading(Segmentation& seg, const cv::Mat& height_mm, const 
     const cv::Mat1f& height = seg.height;
     const cv::Mat1f raw = height_mm.empty() ? cv::Mat1f() : cv::Mat1f(height_mm);
     const cv::Mat1b was_filled = filled.empty() ? cv::Mat1b() : cv::Mat1b(filled);
-    const double mm_per_px = 0.5 * (raster.mm_per_px_x + raster.mm_per_px_y);
-    // Far enough past the outline for the depth's own edge, blurred by its
-    // noise filter, and the casing beyond it.
-    const int pad = std::max(2, static_cast<int>(std::lround(kShadingMarginMm / mm_per_px)));
+    // Far enough past the outline, along the rail, for the depth's own edge,
+    // blurred by its noise filter, and the casing beyond it.
+    const int pad = std::max(2, static_cast<int>(std::lround(kShadingMarginMm / raster.mm_per_px_y)));
     const LabelBoxes boxes = label_boxes(labels, static_cast<int>(seg.caps.size()));
     const cv::Rect all(0, 0, labels.cols, labels.rows);
 

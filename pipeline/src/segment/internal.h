@@ -19,10 +19,6 @@ inline constexpr double kPi = 3.14159265358979323846;
 // Measured on the simulated bed: 1 and 2 mm/px meet the targets, 3 mm/px
 // loses 5 % of the caps, 4 mm/px merges rims and small caps.
 inline constexpr double kFinestNeededMmPerPx = 2.0;
-// correct_shading(): how far past a cap's outline its depth's edge is
-// looked for, and no other cap may stand. The depth's edge lies within a
-// millimetre or two of the outline; 5 mm takes in its noise filter's blur.
-inline constexpr double kShadingMarginMm = 5.0;
 
 inline int odd_at_least_3(double px) { return std::max(3, 2 * static_cast<int>(std::lround(0.5 * px)) + 1); }
 

@@ -8,6 +8,13 @@
 namespace capwatch::pipeline {
 using namespace detail;
 
+namespace {
+// How far past a cap's outline, along the rail, its depth's edge is looked
+// for, and no other cap may stand. The depth's edge lies within a
+// millimetre or two of the outline; 5 mm takes in its noise filter's blur.
+constexpr double kShadingMarginMm = 5.0;
+} // namespace
+
 ShadingShift correct_shading(Segmentation& seg, const cv::Mat& height_mm, const cv::Mat& filled, const Raster& raster,
                              const SegmentConfig& config) {
     ShadingShift shift;
@@ -17,8 +24,6 @@ ShadingShift correct_shading(Segmentation& seg, const cv::Mat& height_mm, const 
     const cv::Mat1f& height = seg.height;
     const cv::Mat1f raw = height_mm.empty() ? cv::Mat1f() : cv::Mat1f(height_mm);
     const cv::Mat1b was_filled = filled.empty() ? cv::Mat1b() : cv::Mat1b(filled);
-    // Far enough past the outline, along the rail, for the depth's own edge,
-    // blurred by its noise filter, and the casing beyond it.
     const int pad = std::max(2, static_cast<int>(std::lround(kShadingMarginMm / raster.mm_per_px_y)));
     const LabelBoxes boxes = label_boxes(labels, static_cast<int>(seg.caps.size()));
     const cv::Rect all(0, 0, labels.cols, labels.rows);

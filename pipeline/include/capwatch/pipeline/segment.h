@@ -59,7 +59,7 @@ struct SegmentConfig {
                                          //   free caps, 0.101 in clusters)
     double shading_max_shift_mm = 1.5;   // correct_shading(): the largest shift it applies (0: off);
                                          //   more is no light's doing, and is reported, not applied
-    double shading_min_cap_area_mm2 = 150.0; // ... the free caps it measures the shift on: at least this big
+    double shading_min_cap_area_mm2 = 150.0; // ... the caps it measures the shift on: at least this big
     int shading_min_caps = 12;           //   ... and at least this many of them, or nothing is moved
     double cap_top_smooth_mm = 5.0;      // measure_cap_tops(): heights are averaged over this box before
                                          //   the top is taken (0: the raw 97th percentile stands)
@@ -329,7 +329,7 @@ int measure_cap_tops(Segmentation& seg, const cv::Mat& filled, const Raster& ras
 // a millimetre toward the light (0.2-0.35 mm on the simulator's panel).
 // Depth does not see the light. In each column through the middle three
 // fifths of a cap (at least `shading_min_cap_area_mm2`) whose two ends face
-// casing for kShadingMarginMm, the middle of the label's run is compared
+// casing for 5 mm (kShadingMarginMm), the middle of the label's run is compared
 // with the middle of the run of depth above half the outline's height,
 // both ends on measured depth; a cap gives the mean of at least 5 columns.
 // The median over caps, when at least `shading_min_caps` give one, moves

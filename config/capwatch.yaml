@@ -87,7 +87,8 @@ stitch:
   rail_sigma_mm: 0.3
   match_sigma_mm: 0.1
   self_calibrate: true     # solve roll, pitch, depth scale, rail scale and drift from each scan
-  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre
+  height_sigma_mm: 2.0     # how far camera.height_mm may be off (the optical centre is inside the
+                           #   ZED's body, the casing is rough: a tape finds it to ~2 mm)
   depth_scale_sigma: 0.01
   rail_scale_sigma: 0.005
   solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on

@@ -77,7 +77,7 @@ struct StitchConfig {
     // the casing plane, the depth scale, the rail's scale and the carriage's
     // drift from the overlaps, weighed against how far each can be off.
     bool self_calibrate = true;
-    double height_sigma_mm = 1.0;        // error of the reported camera height (measured with care)
+    double height_sigma_mm = 2.0;        // error of the reported camera height (taped to the casing)
     double depth_scale_sigma = 0.01;     // scale error of the stereo depth
     double rail_scale_sigma = 0.005;     // error of the rail's steps/mm
     bool solve_rail_scale = true;        // follow the matched steps' scale along the rail. Off: the

@@ -52,8 +52,10 @@ stitch:
   match_sigma_mm: 0.1      # expected error of one strip match
   self_calibrate: true     # solve the rig: roll and pitch from the casing plane, the depth scale,
                            #   the rail's scale and the carriage's drift from the overlaps
-  height_sigma_mm: 1.0     # how far camera.height_mm may be off: measure it to a millimetre,
-                           #   the rig solve takes its scale mostly from it
+  height_sigma_mm: 2.0     # how far camera.height_mm may be off: the ZED's optical centre is
+                           #   inside its body and the casing is rough, so a tape finds it to a
+                           #   couple of millimetres; with the bins' width known, the scale rests
+                           #   mostly on the width
   depth_scale_sigma: 0.01  # ... the stereo depth's scale
   rail_scale_sigma: 0.005  # ... the rail's steps/mm
   solve_rail_scale: true   # follow the matched steps' scale along the rail (false: anchored on

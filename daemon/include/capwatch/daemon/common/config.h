@@ -94,7 +94,7 @@ struct StitchSettings {
     double average_reach_mm = 65.0;
     // The rig solve (pipeline::StitchConfig).
     bool self_calibrate = true;
-    double height_sigma_mm = 1.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
+    double height_sigma_mm = 2.0, depth_scale_sigma = 0.01, rail_scale_sigma = 0.005;
     bool solve_rail_scale = true, solve_yaw = true;
     double bin_width_mm = 0.0, bin_width_sigma_mm = 0.5;
     double rail_scale_min_error = 0.001, rail_scale_carry_sigma = 0.0002;
